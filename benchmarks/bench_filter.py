@@ -6,12 +6,15 @@ MEMS noise) and times, each on one thread:
 1. ``dead_reckoning``: vectorised strapdown (no covariance), the floor;
 2. propagation only: ``run_filter(source=None)`` -- nominal state, covariance, clones every
    ``clone_every`` samples, no updates;
-3. the full filter at the default 20 Hz updates (``GroundTruthSource``, so the measurement
-   costs nothing and the time is the filter's, network-frame window building included);
-4. the full filter at 1 Hz updates between non-overlapping windows (``clone_every =
+3. the full filter at the default 20 Hz updates, fed by ``GroundTruthSource`` (noisy ground
+   truth: the measurement costs ~2 us, the time is the filter's; it reads no window, so none is
+   built);
+4. the same with the network-frame window built for every update (a source that asks for it,
+   as a learned model does, and ignores it): what a network source pays, less the network;
+5. the full filter at 1 Hz updates between non-overlapping windows (``clone_every =
    update_every = 200``).
 
-The update cost is (3) minus (2), divided by the number of updates. Both wall-clock and
+The update cost is (3) minus (2), divided by the number of updates; the window cost (4) minus (3). Both wall-clock and
 process (CPU) time are printed (the best of ``--repeat`` runs): on a shared machine the CPU
 time is the better estimate of what one free core does. Target (issue 6): >= 1000x real time.
 
@@ -40,6 +43,13 @@ from xionet_sim.filter.runner import GroundTruthSource, InitialState, dead_recko
 
 TARGET_REALTIME = 1000.0
 """Issue 6's throughput target, seconds of IMU per compute second."""
+
+
+class WindowedTruth(GroundTruthSource):
+    """Noisy ground truth that asks for the network window, as a learned model does (and
+    ignores it)."""
+
+    uses_window = True
 
 
 REPEAT = 1
@@ -93,6 +103,10 @@ def main(argv=None) -> int:
                                                     cfg20, init))
     n_upd = len(res.updates.i)
     rows.append(("full filter, 20 Hz updates", w_full, c_full, n_upd))
+    res_w, w_win, c_win = _timed(lambda: run_filter(tr.t, gyro, accel, WindowedTruth(tr.p, 0.02, seed=2, q=tr.q),
+                                                    cfg20, init))
+    assert np.array_equal(res_w.p, res.p)  # the window changes the cost, not the result
+    rows.append(("  + network windows built", w_win, c_win, n_upd))
 
     cfg1 = EkfConfig(gyro_noise_var=sg**2, accel_noise_var=sa**2, meas_cov_scale=1.0, clone_every=200,
                      update_every=200)
@@ -106,10 +120,12 @@ def main(argv=None) -> int:
     per_update = (c_full - c_prop) / max(n_upd, 1)
     per_block = c_prop / max((n - 1) // cfg20.clone_every, 1)
     print(f"propagation cost per 10-sample block (cpu): {per_block * 1e6:.0f} us; "
-          f"update cost (20 Hz run minus propagation-only, cpu): {per_update * 1e6:.0f} us per update")
+          f"update cost (20 Hz run minus propagation-only, cpu): {per_update * 1e6:.0f} us per update; "
+          f"window cost: {(c_win - c_full) / max(n_upd, 1) * 1e6:.1f} us per update")
     ate20 = float(np.sqrt(np.mean(np.sum((res.p - tr.p) ** 2, axis=1))))
     print(f"sanity: 20 Hz ATE {ate20:.2f} m, accepted {res.stats.accepted}/{n_upd}")
     for name, rate in (("propagation only", duration / c_prop), ("full filter, 20 Hz updates", duration / c_full),
+                       ("full filter, 20 Hz updates + windows", duration / c_win),
                        ("full filter, 1 Hz updates", duration / c1)):
         print(f"target {TARGET_REALTIME:.0f}x real time (cpu): {name} {rate:.0f}x -> "
               f"{'met' if rate >= TARGET_REALTIME else 'NOT met'}")

@@ -401,6 +401,8 @@ def test_start_index_offsets_the_run_and_the_source_indices():
     seen = []
 
     class Recorder(GroundTruthSource):
+        uses_window = True  # it checks the window
+
         def measure(self, x, i, j, R_yaw=None):
             seen.append((i, j))
             assert x.shape == (6, 200) and x.dtype == np.float32

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from xionet_sim import frames
 from xionet_sim.data.windows import network_frame
 from xionet_sim.filter import kernels, so3
 from xionet_sim.filter import synthetic as syn
@@ -21,17 +22,20 @@ def numpy_path(monkeypatch):
 
 
 class _Mixed:
-    """Noisy ground truth, with NaN, non-PD covariance, an outlier and a skip among them."""
+    """Noisy ground truth, with NaN, non-PD covariance, an outlier, a skip, a wrong shape and a
+    non-numeric displacement among them."""
 
     def __init__(self, tr):
         self.inner = GroundTruthSource(tr.p, 0.02, seed=3, q=tr.q)
         self.calls = 0
 
     def measure(self, x, i, j):
+        assert x.shape == (6, 200) and x.dtype == np.float32
         self.calls += 1
         z, c = self.inner.measure(x, i, j)
         k = self.calls % 13
-        return {1: (np.array([np.inf, 0, 0]), c), 2: (z, -c), 3: (z + 30.0, c), 4: None}.get(k, (z, c))
+        return {1: (np.array([np.inf, 0, 0]), c), 2: (z, -c), 3: (z + 30.0, c), 4: None, 5: (z[:2], c),
+                6: ("north", c), 7: (z[None], c)}.get(k, (z, c))
 
 
 def _run_both(monkeypatch, make_source, cfg, seconds=40.0, seed=4):
@@ -63,6 +67,12 @@ def test_kernel_path_reproduces_the_numpy_filter(monkeypatch, fej):
     np.testing.assert_allclose(fast.updates.innovation[acc], ref.updates.innovation[acc], rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.updates.S[acc], ref.updates.S[acc], rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(fast.updates.mahalanobis2, ref.updates.mahalanobis2, rtol=1e-7)
+    # the log: what was offered (NaN where it was not a 3-vector and a 3 x 3), in both paths
+    for name in ("i", "j", "t_i", "t_j", "displacement", "covariance"):
+        np.testing.assert_array_equal(getattr(fast.updates, name), getattr(ref.updates, name))
+    bad_shape = ~np.isfinite(ref.updates.displacement).any(axis=1)
+    assert bad_shape.sum() >= 2 and np.all(ref.updates.status[bad_shape] == "invalid")
+    assert np.all(np.isnan(fast.updates.innovation[fast.updates.status == "invalid"]))
 
 
 @needs_numba
@@ -124,3 +134,78 @@ def test_numpy_path_fixture_runs_the_reference(numpy_path):
     """The fixture really selects the numpy path (so the comparisons above compare two paths)."""
     ekf = CloningEkf(EkfConfig(), np.eye(3), np.zeros(3), np.zeros(3))
     assert ekf.use_kernels is False
+
+
+@needs_numba
+def test_an_update_at_the_last_sample_is_fused_on_both_paths(monkeypatch):
+    """The compiled loop fuses each measurement in the next block's call; the last one has no
+    next block and is fused after the loop."""
+    tr = syn.random_walk(10.0, seed=8)  # 2001 samples: the last one is an update instant
+    init = InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v)
+    out = {}
+    for fast in (False, True):
+        monkeypatch.setattr(CloningEkf, "use_kernels", fast)
+        out[fast] = run_filter(tr.t, tr.gyro, tr.accel, GroundTruthSource(tr.p, 0.05, seed=1, q=tr.q),
+                               EkfConfig(meas_cov_scale=1.0), init)
+    ref, res = out[False], out[True]
+    assert res.updates.j[-1] == len(tr.t) - 1 and res.updates.status[-1] == "accepted"
+    assert res.stats == ref.stats
+    np.testing.assert_allclose(res.p[-1], ref.p[-1], atol=1e-10)
+    np.testing.assert_allclose(res.sigma_p[-1], ref.sigma_p[-1], rtol=1e-9)
+    # the last row holds the updated state: without that one measurement it differs
+    last = len(tr.t) - 1
+
+    class SkipLast(GroundTruthSource):
+        def measure(self, x, i, j, R_yaw=None):
+            out = super().measure(x, i, j, R_yaw)
+            return None if j == last else out
+
+    skip = run_filter(tr.t, tr.gyro, tr.accel, SkipLast(tr.p, 0.05, seed=1, q=tr.q), EkfConfig(meas_cov_scale=1.0),
+                      init)
+    np.testing.assert_array_equal(skip.p[:-1], res.p[:-1])
+    assert not np.array_equal(skip.p[-1], res.p[-1]) and np.all(res.sigma_p[-1] < skip.sigma_p[-1])
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_a_source_without_windows_gets_none_and_the_same_result(monkeypatch, fast):
+    if fast and not kernels.HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    monkeypatch.setattr(CloningEkf, "use_kernels", fast)
+    tr = syn.random_walk(12.0, seed=6)
+    init = InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v)
+    seen = []
+
+    class Plain(GroundTruthSource):  # uses_window = False, inherited
+        def measure(self, x, i, j, R_yaw=None):
+            seen.append(x)
+            return super().measure(x, i, j, R_yaw)
+
+    class Windowed(GroundTruthSource):
+        uses_window = True
+
+    a = run_filter(tr.t, tr.gyro, tr.accel, Plain(tr.p, 0.02, seed=4, q=tr.q), EkfConfig(), init)
+    b = run_filter(tr.t, tr.gyro, tr.accel, Windowed(tr.p, 0.02, seed=4, q=tr.q), EkfConfig(), init)
+    assert seen and all(x is None for x in seen)
+    np.testing.assert_array_equal(a.p, b.p)
+    np.testing.assert_array_equal(a.updates.innovation, b.updates.innovation)
+
+
+def test_ground_truth_source_noise_is_one_draw_per_measurement_in_call_order():
+    """Noise drawn ahead in blocks is the stream of one ``standard_normal(3)`` per call, and the
+    tabulated displacements equal the direct formula (forward spans and others)."""
+    tr = syn.random_walk(3.0, seed=2)
+    sigma = np.array([0.01, 0.02, 0.03])
+    src = GroundTruthSource(tr.p, sigma, seed=9, q=tr.q)
+    src.NOISE_BLOCK = 7  # several refills
+    rng = np.random.default_rng(9)
+    R = frames.quat_to_rotmat(tr.q)
+    spans = [(0, 200), (10, 210), (5, 5), (300, 100), (20, 220), (400, 600)] * 3
+    for i, j in spans:
+        z, cov = src.measure(None, i, j)
+        c, s = R[i, 0, 0], R[i, 1, 0]
+        h = np.hypot(c, s)
+        c, s = c / h, s / h
+        d = tr.p[j] - tr.p[i]
+        expected = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]]) + sigma * rng.standard_normal(3)
+        np.testing.assert_allclose(z, expected, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(cov, np.diag(sigma**2))

@@ -67,8 +67,9 @@ rows and columns of a Gaussian is its marginal).
 Speed: this module's numpy code is the reference. With numba installed (optional), the same
 propagation, cloning and update run as compiled kernels (:mod:`.kernels`; the block transition
 there is the closed-form product of the per-step transitions, exploiting their identity
-blocks), 7-8x faster on the 1-hour benchmark; tests check that both paths give the same
-numbers up to rounding.
+blocks), ~10x faster on the 1-hour benchmark (``benchmarks/bench_filter.py``: 20 Hz updates
+117x real time on the numpy path, 1180-1300x compiled, on one core); tests check that both
+paths give the same numbers up to rounding.
 """
 
 from __future__ import annotations
@@ -214,6 +215,14 @@ class FilterStats:
 
 ACCEPTED, GATED, INVALID = "accepted", "gated", "invalid"
 
+INVALID_REASONS = {
+    kernels.STATUS_INVALID_INPUT: "displacement or covariance is not finite / not 3 and 3x3",
+    kernels.STATUS_INVALID_COV: "measurement covariance is not positive definite",
+    kernels.STATUS_INVALID_S: "innovation covariance is not positive definite",
+    kernels.STATUS_INVALID_RESULT: "update would make the state or covariance invalid",
+}
+"""Why an update was rejected as invalid, by kernel status (the numpy path uses the same texts)."""
+
 
 @dataclass
 class UpdateOutcome:
@@ -313,6 +322,7 @@ class CloningEkf:
         self._gated_run = 0  # consecutive gated updates (see EkfConfig.max_gated_in_a_row)
         self._blocks = 0
         self._cols = EVOLVING_DIM + CLONE_DIM * np.arange(k)[:, None] + np.arange(CLONE_DIM)
+        self._log_row = np.empty((1, kernels.LOG_WIDTH))  # update()'s row for the compiled kernel
 
     # ---- propagation -----------------------------------------------------------------------
 
@@ -491,12 +501,22 @@ class CloningEkf:
         except (TypeError, ValueError):
             return self._invalid("displacement or covariance is not numeric")
         if self.use_kernels and z.shape == (3,) and cov.shape == (3, 3):
-            return self._update_kernel(i, j, z, cov)
+            row = self._log_row
+            row[0, kernels.LOG_Z:kernels.LOG_Z + 3], row[0, kernels.LOG_COV:kernels.LOG_COV + 9] = z, cov.reshape(-1)
+            gate = self._gate()
+            code, m2 = self.update_row(i, j, row, 0)
+            if code in (kernels.STATUS_ACCEPTED, kernels.STATUS_GATED):
+                r = row[0, kernels.LOG_R:kernels.LOG_R + 3].copy()
+                S = row[0, kernels.LOG_S:kernels.LOG_S + 9].reshape(3, 3).copy()
+                if code == kernels.STATUS_ACCEPTED:
+                    return UpdateOutcome(ACCEPTED, r, S, m2)
+                return UpdateOutcome(GATED, r, S, m2, f"r^T S^-1 r = {m2:.3g} > {gate:.3g}")
+            return UpdateOutcome(INVALID, reason=INVALID_REASONS[code])
         if z.shape != (3,) or cov.shape != (3, 3) or not (np.all(np.isfinite(z)) and np.all(np.isfinite(cov))):
-            return self._invalid("displacement or covariance is not finite / not 3 and 3x3")
+            return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_INPUT])
         cov = 0.5 * (cov + cov.T)
         if not _is_pd3(cov):
-            return self._invalid("measurement covariance is not positive definite")
+            return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_COV])
         h, H, cols = self.measurement_model(i, j)
         P = self.P
         PHt = P[:, cols] @ H.T  # (n, 3)
@@ -504,7 +524,7 @@ class CloningEkf:
         S = 0.5 * (S + S.T)
         r = z - h
         if not _is_pd3(S):
-            return self._invalid("innovation covariance is not positive definite")
+            return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_S])
         Sinv = np.linalg.inv(S)
         m2 = float(r @ Sinv @ r)
         gate = self._gate()
@@ -517,7 +537,7 @@ class CloningEkf:
         Y = 0.5 * (S @ K.T) - PHt.T
         diag_new = np.diagonal(P) + 2.0 * np.einsum("ij,ji->i", K, Y)
         if not (np.isfinite(dx.sum()) and np.isfinite(K.sum()) and diag_new.min() > -1e-12):
-            return self._invalid("update would make the state or covariance invalid")
+            return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_RESULT])
         X = np.hstack([K, Y.T]) @ np.vstack([Y, K.T])
         X += X.T  # symmetrise the correction exactly (the product is symmetric up to rounding)
         X *= 0.5
@@ -525,8 +545,12 @@ class CloningEkf:
         self._inject(dx)
         return self._accepted(r, S, m2)
 
-    def _update_kernel(self, i: int, j: int, z, cov) -> UpdateOutcome:
-        """:meth:`update` after its shape checks, through the compiled kernel."""
+    def update_row(self, i: int, j: int, log: np.ndarray, row: int) -> tuple[int, float]:
+        """:meth:`update` through the compiled kernel on row ``row`` of an update-log array
+        ``log (M, kernels.LOG_WIDTH)``: the displacement and covariance are read from its
+        ``LOG_Z``/``LOG_COV`` columns (finite or not), the innovation and S written into its
+        ``LOG_R``/``LOG_S`` columns (unspecified for an invalid status). Counts the outcome in
+        ``stats``; returns ``(kernels.STATUS_*, r^T S^-1 r)``."""
         ce, ns = self._clone_every, self._n_slots
         si, sj = (i // ce) % ns, (j // ce) % ns
         held = self.clone_index
@@ -534,23 +558,12 @@ class CloningEkf:
             raise FilterError(f"update: no clone held for samples {i} and {j} (held: {sorted(held)})")
         c = self.config
         gate = self._gate()
-        r, S = np.empty(3), np.empty((3, 3))
-        z, cov = np.ascontiguousarray(z), np.ascontiguousarray(cov)  # one compiled signature
-        status, m2 = kernels.update(self.P, si, sj, bool(c.first_estimates), z, cov, float(c.meas_cov_scale),
-                                    kernels.NO_GATE if gate is None else float(gate), self.R, self.v, self.p,
-                                    self.b_g, self.b_a, self.clone_R, self.clone_p, self.clone_R_fe, self.clone_p_fe,
-                                    r, S)
-        if status == kernels.STATUS_ACCEPTED:
-            return self._accepted(r, S, m2)
-        if status == kernels.STATUS_GATED:
-            return self._gated(r, S, m2, gate)
-        if status == kernels.STATUS_INVALID_INPUT:
-            return self._invalid("displacement or covariance is not finite / not 3 and 3x3")
-        if status == kernels.STATUS_INVALID_COV:
-            return self._invalid("measurement covariance is not positive definite")
-        if status == kernels.STATUS_INVALID_S:
-            return self._invalid("innovation covariance is not positive definite")
-        return self._invalid("update would make the state or covariance invalid")
+        code, m2 = kernels.update_row(self.P, si, sj, bool(c.first_estimates), float(c.meas_cov_scale),
+                                      kernels.NO_GATE if gate is None else float(gate), self.R, self.v, self.p,
+                                      self.b_g, self.b_a, self.clone_R, self.clone_p, self.clone_R_fe, self.clone_p_fe,
+                                      log, row)
+        self._count(code)
+        return code, m2
 
     def _gate(self) -> float | None:
         """The chi-square gate for the next update: none after too many gated in a row."""
@@ -559,21 +572,31 @@ class CloningEkf:
             return None
         return self.config.gate_chi2
 
+    def _count(self, code: int) -> None:
+        """Count an update's outcome (a ``kernels.STATUS_*`` code) in ``stats`` and in the run
+        of consecutive gated updates."""
+        if code == kernels.STATUS_ACCEPTED:
+            self.stats.accepted += 1
+            limit = self.config.max_gated_in_a_row
+            if limit and self._gated_run >= limit:
+                self.stats.forced += 1
+            self._gated_run = 0
+        elif code == kernels.STATUS_GATED:
+            self.stats.rejected_gating += 1
+            self._gated_run += 1
+        else:
+            self.stats.rejected_invalid += 1
+
     def _gated(self, r, S, m2: float, gate: float) -> UpdateOutcome:
-        self.stats.rejected_gating += 1
-        self._gated_run += 1
+        self._count(kernels.STATUS_GATED)
         return UpdateOutcome(GATED, r, S, m2, f"r^T S^-1 r = {m2:.3g} > {gate:.3g}")
 
     def _accepted(self, r, S, m2: float) -> UpdateOutcome:
-        self.stats.accepted += 1
-        limit = self.config.max_gated_in_a_row
-        if limit and self._gated_run >= limit:
-            self.stats.forced += 1
-        self._gated_run = 0
+        self._count(kernels.STATUS_ACCEPTED)
         return UpdateOutcome(ACCEPTED, r, S, m2)
 
     def _invalid(self, reason: str) -> UpdateOutcome:
-        self.stats.rejected_invalid += 1
+        self._count(kernels.STATUS_INVALID_INPUT)
         return UpdateOutcome(INVALID, reason=reason)
 
     def _inject(self, dx: np.ndarray) -> None:

@@ -3,7 +3,9 @@
 Why: at 200 Hz the filter runs a 10-sample propagation block, a clone and an update 20 times a
 second on 3 x 3 and 15 x 15 matrices, so the numpy path spends its time in the overhead of
 ~125 small numpy calls per propagation block and ~150 per update, not in arithmetic. These
-kernels do the same maths in one compiled call each. They are used when numba is importable
+kernels do the same maths compiled; the runner makes one call per block (the update waiting
+from the previous block, propagation, clone, window: :func:`fuse_and_run_block`), so that
+the Python left per update is the source's ``measure`` and a few checks. They are used when numba is importable
 (``pip install numba``, the ``fast`` extra) and ``XIONET_SIM_NO_NUMBA`` is unset; otherwise
 ``HAVE_NUMBA`` is False and the filter runs its numpy path. Both paths give the same numbers
 up to rounding (tests run both). ``cache=True``: the first run in a fresh checkout compiles
@@ -57,6 +59,10 @@ from .so3 import SERIES_ANGLE, SMALL_ANGLE
 
 NO_GATE = -1.0
 """``gate`` argument meaning "no chi-square gating"."""
+
+LOG_Z, LOG_COV, LOG_R, LOG_S, LOG_M2, LOG_WIDTH = 0, 3, 12, 15, 24, 25
+"""Columns of one row of an update log array: the measured displacement (3), its covariance
+(9, row-major), the innovation (3), S (9) and ``r^T S^-1 r`` (1)."""
 
 
 @njit(cache=True, inline="always")
@@ -130,19 +136,21 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
     gth = np.empty((m, 3))
     E = np.empty((3, 3))
     J = np.empty((3, 3))
-    Rc = R.copy()
+    u = np.empty(3)
+    ab = np.empty(3)
     v0 = v.copy()
     p0 = p.copy()
     cum_v = np.zeros(3)
     cum_p = np.zeros(3)
     vprev = v0.copy()
+    Rl[0] = R
     for k in range(m):
         a_, b_, c_ = _abc(th2[k], series)
         _exp_jl(phi[k, 0], phi[k, 1], phi[k, 2], a_, b_, c_, E, J)
-        Rl[k] = Rc
+        Rc = Rl[k]
         d = dt[k]
-        ab = accel[k] - b_a
-        u = np.empty(3)
+        for r in range(3):
+            ab[r] = accel[k, r] - b_a[r]
         for r in range(3):
             u[r] = Rc[r, 0] * ab[0] + Rc[r, 1] * ab[1] + Rc[r, 2] * ab[2]
             for s in range(3):
@@ -160,12 +168,12 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
             vprev[r] = v_out[k, r]
             f[k, r] = -u[r] * d
             gth[k, r] = -0.5 * u[r] * d * d
-        Rn = np.empty((3, 3))
+        Rn = R_out[k]
         for r in range(3):
             for s in range(3):
                 Rn[r, s] = Rc[r, 0] * E[0, s] + Rc[r, 1] * E[1, s] + Rc[r, 2] * E[2, s]
-        R_out[k] = Rn
-        Rc = Rn
+        if k + 1 < m:
+            Rl[k + 1] = Rn
     if fej:
         for r in range(3):
             dv = v0[r] - v_prior[r]
@@ -208,6 +216,7 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
     RV = np.zeros((3, 3))  # -sum_{i>l} dt_i R_i
     RG = np.zeros((3, 3))  # sum_{i>l} gamma_i R_i
     tmp = np.empty((3, 3))
+    Pee = np.empty((15, 15))
     for k in range(m - 1, -1, -1):
         col = 12 * k
         d = dt[k]
@@ -259,10 +268,15 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
                 RV[r, s] -= d * Rl[k, r, s]
                 RG[r, s] += gam * Rl[k, r, s]
     Q = np.dot(N, N.T)
-    # covariance: [Phi P_ee, Phi P_ec] in one product of the 15 evolving rows
-    top = np.ascontiguousarray(P[:15, :])
-    Y = np.dot(Phi, top)
-    Pee = np.dot(np.ascontiguousarray(Y[:, :15]), Phi.T) + Q
+    # covariance: Y = [Phi P_ee, Phi P_ec], the 15 evolving rows, in one product (BLAS; faster
+    # here than summing rows over Phi's 75 nonzeros)
+    Y = np.dot(Phi, P[:15])
+    for r in range(15):  # Pee = Y_ee Phi^T + Q, symmetrised
+        for s in range(15):
+            acc = 0.0
+            for q in range(15):
+                acc += Y[r, q] * Phi[s, q]
+            Pee[r, s] = acc + Q[r, s]
     for r in range(15):
         for s in range(15):
             P[r, s] = 0.5 * (Pee[r, s] + Pee[s, r])
@@ -271,7 +285,7 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
     for s in range(15, n):  # the mirrored block row by row (contiguous writes)
         for r in range(15):
             P[s, r] = Y[r, s]
-    R[:, :] = Rc
+    R[:, :] = R_out[m - 1]
     v[:] = v_out[m - 1]
     p[:] = p_out[m - 1]
 
@@ -279,13 +293,14 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
 @njit(cache=True)
 def run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, k, m, g, noise, fej, P,
               R_all, v_all, p_all, bg_all, ba_all, a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe,
-              var_rows, var_index, var_blk):
+              var_rows, var_index, var_blk, win_i, x, R_yaw):
     """The runner's block in one call: :func:`propagate_block` over samples ``k .. k + m`` of the
     full arrays, the states written straight into rows ``a + 1 .. a + m`` of the result arrays,
     the pre-update estimates recorded for first estimates, the covariance diagonal entries
     ``var_index`` stored in ``var_rows[var_blk]``, and, if ``slot >= 0``, a clone into that
     slot (covariance always; the nominal ``R, p`` copies only if ``record``, i.e. unless the
-    caller re-projects ``R`` first)."""
+    caller re-projects ``R`` first). If ``win_i >= 0``, also the network window of rows
+    ``win_i .. a + m`` (:func:`network_window` into ``x``, ``R_yaw``) for the update that follows."""
     propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro[k:k + m], accel[k:k + m], dt[k:k + m], g, noise, fej,
                     P, R_all[a + 1:a + 1 + m], v_all[a + 1:a + 1 + m], p_all[a + 1:a + 1 + m])
     for l in range(a + 1, a + 1 + m):
@@ -301,6 +316,8 @@ def run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, k, m, g, noi
             clone_p[slot] = p
             clone_p_fe[slot] = p
     store_variances(P, var_index, var_rows, var_blk)
+    if win_i >= 0:
+        network_window(gyro, accel, R_all, k - a, win_i, a + m, x, R_yaw)
 
 
 @njit(cache=True)
@@ -311,13 +328,15 @@ def store_variances(P, var_index, var_rows, row):
 
 
 @njit(cache=True)
-def store_state(R, v, p, b_g, b_a, R_all, v_all, p_all, bg_all, ba_all, row):
-    """Write the current state into row ``row`` of the result arrays."""
+def store_row(R, v, p, b_g, b_a, R_all, v_all, p_all, bg_all, ba_all, row, P, var_index, var_rows, var_row):
+    """Write the current state into row ``row`` of the result arrays and the covariance
+    diagonal entries ``var_index`` into ``var_rows[var_row]`` (after an accepted update)."""
     R_all[row] = R
     v_all[row] = v
     p_all[row] = p
     bg_all[row] = b_g
     ba_all[row] = b_a
+    store_variances(P, var_index, var_rows, var_row)
 
 
 @njit(cache=True, inline="always")
@@ -362,14 +381,19 @@ def _displacement(R_i, p_i, p_j, h, H):
 
 
 @njit(cache=True)
-def update(P, si, sj, fej, z_in, cov_in, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe, clone_p_fe,
-           out_r, out_S):
+def update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe, clone_p_fe, log, row):
     """One displacement update between the clones in slots ``si`` and ``sj`` (``CloningEkf.update``
-    after its shape checks): finiteness and positive-definiteness checks, measurement model
-    (Jacobian at the first estimates when ``fej``), gate (``gate`` or ``NO_GATE``), Joseph-form
-    update and injection into ``R, v, p, b_g, b_a`` and the clones, all in place.
-    Returns ``(status, m2)``; ``out_r``/``out_S`` receive the innovation and S.
+    after its shape checks) with the displacement and covariance in row ``row`` of the update
+    log ``log`` (columns ``LOG_*``): finiteness and positive-definiteness checks, measurement
+    model (Jacobian at the first estimates when ``fej``), gate (``gate`` or ``NO_GATE``),
+    Joseph-form update and injection into ``R, v, p, b_g, b_a`` and the clones, all in place.
+    Returns ``(status, m2)``; the row's innovation and S columns receive r and S (when computed).
     """
+    entry = log[row]
+    z_in = entry[LOG_Z:LOG_Z + 3]
+    cov_in = entry[LOG_COV:LOG_COV + 9].reshape((3, 3))
+    out_r = entry[LOG_R:LOG_R + 3]
+    out_S = entry[LOG_S:LOG_S + 9].reshape((3, 3))
     for r in range(3):
         if not np.isfinite(z_in[r]):
             return STATUS_INVALID_INPUT, np.nan
@@ -457,14 +481,101 @@ def update(P, si, sj, fej, z_in, cov_in, scale, gate, R, v, p, b_g, b_a, clone_R
             ok = False
     if not ok:
         return STATUS_INVALID_RESULT, m2
-    # Joseph form expanded: P += K Y + (K Y)^T, summed in an order that is exactly symmetric
-    for i in range(n):
-        k0, k1, k2 = Kt[0, i], Kt[1, i], Kt[2, i]
-        y0, y1, y2 = Y[0, i], Y[1, i], Y[2, i]
-        for j in range(n):
-            P[i, j] += (k0 * Y[0, j] + k1 * Y[1, j] + k2 * Y[2, j]) + (Kt[0, j] * y0 + Kt[1, j] * y1 + Kt[2, j] * y2)
+    _joseph(P, Kt, Y)
     _inject(dx, R, v, p, b_g, b_a, clone_R, clone_p)
     return STATUS_ACCEPTED, m2
+
+
+N_ACCEPTED, N_GATED, N_INVALID, N_FORCED, GATED_RUN = range(5)
+"""Slots of the runner's outcome counters (``FilterStats`` fields, then the current run of
+consecutive gated updates)."""
+
+
+@njit(cache=True)
+def fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe,
+         clone_p_fe, log, codes, row, R_all, v_all, p_all, bg_all, ba_all, at, var_index, var_rows, var_row):
+    """The runner's update: :func:`update_row` on log row ``row`` with the gate of
+    ``CloningEkf._gate`` (``gate_chi2``, or none after ``max_gated`` gated in a row), its outcome
+    counted in ``counters`` as ``CloningEkf._count`` does, its status written into
+    ``codes[row]`` (``r^T S^-1 r`` kept for accepted and gated ones, innovation and S set to NaN
+    for invalid ones, as the numpy path logs them) and, if accepted, the state stored into
+    result row ``at`` and the covariance diagonal entries into ``var_rows[var_row]``. Returns
+    the status."""
+    forced = max_gated > 0 and counters[GATED_RUN] >= max_gated
+    gate = NO_GATE if forced else gate_chi2
+    code, m2 = update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe, clone_p_fe,
+                          log, row)
+    codes[row] = code
+    entry = log[row]
+    if code == STATUS_ACCEPTED:
+        entry[LOG_M2] = m2
+        counters[N_ACCEPTED] += 1
+        if forced:
+            counters[N_FORCED] += 1
+        counters[GATED_RUN] = 0
+        store_row(R, v, p, b_g, b_a, R_all, v_all, p_all, bg_all, ba_all, at, P, var_index, var_rows, var_row)
+    elif code == STATUS_GATED:
+        entry[LOG_M2] = m2
+        counters[N_GATED] += 1
+        counters[GATED_RUN] += 1
+    else:
+        entry[LOG_R:LOG_M2 + 1] = np.nan
+        counters[N_INVALID] += 1
+    return code
+
+
+@njit(cache=True)
+def fuse_and_run_block(row, si, sj, scale, gate_chi2, max_gated, counters, z, cov, log, codes, R, v, p, b_g, b_a,
+                       v_prior, p_prior, gyro, accel, dt, k, m, g, noise, fej, P, R_all, v_all, p_all, bg_all, ba_all,
+                       a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe, var_rows, var_index, var_blk, win_i,
+                       x, R_yaw):
+    """One call per block of the runner: if ``row >= 0``, first :func:`fuse` the measurement
+    ``z`` (3,), ``cov`` (3, 3) waiting from the previous block, logged in row ``row`` of ``log``
+    (the state after it goes to result row ``a``, the variances to row ``var_blk - 1``), then
+    :func:`run_block`."""
+    if row >= 0:
+        entry = log[row]
+        for r in range(3):
+            entry[LOG_Z + r] = z[r]
+            for s in range(3):
+                entry[LOG_COV + 3 * r + s] = cov[r, s]
+        fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe,
+             clone_p_fe, log, codes, row, R_all, v_all, p_all, bg_all, ba_all, a, var_index, var_rows, var_blk - 1)
+    run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, k, m, g, noise, fej, P, R_all, v_all, p_all,
+              bg_all, ba_all, a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe, var_rows, var_index, var_blk,
+              win_i, x, R_yaw)
+
+
+@njit(cache=True)
+def _joseph(P, Kt, Y):
+    """The expanded Joseph form ``P += K Y + (K Y)^T`` (``Kt = K^T``, both (3, n)), each entry
+    summed as ``(K_i . Y_j) + (K_j . Y_i)`` so that the result is exactly symmetric. Four rows
+    per pass share the loads of ``K_j, Y_j``: the loop is load-bound, and this is ~30 % faster
+    than row by row, with the same sums."""
+    n = P.shape[0]
+    K0, K1, K2 = Kt[0], Kt[1], Kt[2]
+    Y0, Y1, Y2 = Y[0], Y[1], Y[2]
+    i = 0
+    while i + 3 < n:
+        a0, a1, a2, b0, b1, b2 = K0[i], K1[i], K2[i], Y0[i], Y1[i], Y2[i]
+        c0, c1, c2, d0, d1, d2 = K0[i + 1], K1[i + 1], K2[i + 1], Y0[i + 1], Y1[i + 1], Y2[i + 1]
+        e0, e1, e2, f0, f1, f2 = K0[i + 2], K1[i + 2], K2[i + 2], Y0[i + 2], Y1[i + 2], Y2[i + 2]
+        g0, g1, g2, h0, h1, h2 = K0[i + 3], K1[i + 3], K2[i + 3], Y0[i + 3], Y1[i + 3], Y2[i + 3]
+        r0, r1, r2, r3 = P[i], P[i + 1], P[i + 2], P[i + 3]
+        for j in range(n):
+            yj0, yj1, yj2 = Y0[j], Y1[j], Y2[j]
+            kj0, kj1, kj2 = K0[j], K1[j], K2[j]
+            r0[j] += (a0 * yj0 + a1 * yj1 + a2 * yj2) + (kj0 * b0 + kj1 * b1 + kj2 * b2)
+            r1[j] += (c0 * yj0 + c1 * yj1 + c2 * yj2) + (kj0 * d0 + kj1 * d1 + kj2 * d2)
+            r2[j] += (e0 * yj0 + e1 * yj1 + e2 * yj2) + (kj0 * f0 + kj1 * f1 + kj2 * f2)
+            r3[j] += (g0 * yj0 + g1 * yj1 + g2 * yj2) + (kj0 * h0 + kj1 * h1 + kj2 * h2)
+        i += 4
+    while i < n:
+        k0, k1, k2, y0, y1, y2 = K0[i], K1[i], K2[i], Y0[i], Y1[i], Y2[i]
+        r = P[i]
+        for j in range(n):
+            r[j] += (k0 * Y0[j] + k1 * Y1[j] + k2 * Y2[j]) + (K0[j] * y0 + K1[j] * y1 + K2[j] * y2)
+        i += 1
 
 
 @njit(cache=True)
@@ -503,16 +614,22 @@ def _inject(dx, R, v, p, b_g, b_a, clone_R, clone_p):
 @njit(cache=True)
 def network_window(gyro, accel, R_ws, k0, i, j, x, R_yaw):
     """``windows.network_frame(gyro[k0 + i:k0 + j], accel[k0 + i:k0 + j], R_ws[i:j])`` into ``x``
-    (6, j - i) float32 and ``R_yaw`` (3, 3), the same products in one compiled loop."""
+    (6, j - i) float32 and ``R_yaw`` (3, 3), the same rotations in one compiled loop (each
+    sample to the world frame, then the heading rotation: 26 products a sample instead of
+    forming ``R_yaw^T R_ws`` first). An ``x`` with fewer columns gets only those (none:
+    ``R_yaw`` alone, for a source without windows)."""
     yaw = math.atan2(R_ws[i, 1, 0], R_ws[i, 0, 0])
     cy, sy = math.cos(yaw), math.sin(yaw)
     R_yaw[:, :] = 0.0
     R_yaw[0, 0], R_yaw[0, 1], R_yaw[1, 0], R_yaw[1, 1], R_yaw[2, 2] = cy, -sy, sy, cy, 1.0
-    Rn = np.empty((3, 3))
-    for k in range(i, j):
-        for r in range(3):
-            for s in range(3):
-                Rn[r, s] = R_yaw[0, r] * R_ws[k, 0, s] + R_yaw[1, r] * R_ws[k, 1, s] + R_yaw[2, r] * R_ws[k, 2, s]
-        for r in range(3):
-            x[r, k - i] = Rn[r, 0] * gyro[k0 + k, 0] + Rn[r, 1] * gyro[k0 + k, 1] + Rn[r, 2] * gyro[k0 + k, 2]
-            x[3 + r, k - i] = Rn[r, 0] * accel[k0 + k, 0] + Rn[r, 1] * accel[k0 + k, 1] + Rn[r, 2] * accel[k0 + k, 2]
+    for k in range(i, i + min(j - i, x.shape[1])):
+        Rk = R_ws[k]
+        col = k - i
+        for c, src in ((0, gyro), (3, accel)):
+            s0, s1, s2 = src[k0 + k, 0], src[k0 + k, 1], src[k0 + k, 2]
+            w0 = Rk[0, 0] * s0 + Rk[0, 1] * s1 + Rk[0, 2] * s2
+            w1 = Rk[1, 0] * s0 + Rk[1, 1] * s1 + Rk[1, 2] * s2
+            w2 = Rk[2, 0] * s0 + Rk[2, 1] * s1 + Rk[2, 2] * s2
+            x[c, col] = cy * w0 + sy * w1
+            x[c + 1, col] = -sy * w0 + cy * w1
+            x[c + 2, col] = w2

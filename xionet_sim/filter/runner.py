@@ -33,6 +33,7 @@ from .ekf import (
     CloningEkf,
     EkfConfig,
     FilterStats,
+    UpdateOutcome,
 )
 from .so3 import exp as so3_exp
 from .so3 import prefix_products
@@ -51,7 +52,9 @@ class MeasurementSource(Protocol):
 
     A source that needs the frame itself (``GroundTruthSource(frame="filter")``) sets the class
     attribute ``uses_frame = True``; the runner then also passes ``R_yaw=`` (world from network
-    frame). Learned models ignore it and need not declare it.
+    frame). Learned models ignore it and need not declare it. A source that never reads the
+    window (``GroundTruthSource``) may set ``uses_window = False``: the runner then does not
+    build it and passes ``x=None``.
     """
 
     def measure(self, x: np.ndarray, i: int, j: int): ...
@@ -159,13 +162,62 @@ def _check_inputs(t, gyro, accel):
     return t, gyro, accel
 
 
-def _as_shape(x, shape) -> np.ndarray:
-    """``x`` as a float array of ``shape`` for the log, NaN-filled if it is not one."""
+def _as_shape(x, shape, flatten: bool = False) -> np.ndarray:
+    """``x`` (flattened first if ``flatten``, as :meth:`CloningEkf.update` reads a displacement)
+    as a float array of ``shape`` for the log, NaN-filled if it is not one."""
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
         return np.full(shape, np.nan)
+    if flatten:
+        arr = arr.reshape(-1)
     return arr if arr.shape == shape else np.full(shape, np.nan)
+
+
+_STATUS_OF_CODE = np.array([ACCEPTED, GATED] + [INVALID] * 4)
+"""Log status text by ``kernels.STATUS_*`` code."""
+
+_CODE_OF_STATUS = {ACCEPTED: kernels.STATUS_ACCEPTED, GATED: kernels.STATUS_GATED, INVALID: kernels.STATUS_INVALID_INPUT}
+
+
+class _UpdateRows:
+    """The update log being written: preallocated arrays, one row per measurement offered; the
+    floats packed in the compiled kernels' row layout (``kernels.LOG_*`` columns) so that they
+    read the measurement from, and write the innovation into, the log itself."""
+
+    def __init__(self, capacity: int):
+        self.i = np.empty(capacity, dtype=np.int64)
+        self.j = np.empty(capacity, dtype=np.int64)
+        self.values = np.full((capacity, kernels.LOG_WIDTH), np.nan)
+        self.code = np.empty(capacity, dtype=np.int8)
+        self.n = 0
+
+    def add(self, i: int, j: int, z, cov, res: UpdateOutcome) -> None:
+        """Append an outcome of :meth:`CloningEkf.update` (the numpy path)."""
+        u = self.n
+        self.i[u], self.j[u] = i, j
+        self.put(u, _as_shape(z, (3,), flatten=True), _as_shape(cov, (3, 3)))
+        row = self.values[u]
+        row[kernels.LOG_R:kernels.LOG_R + 3] = res.innovation
+        row[kernels.LOG_S:kernels.LOG_S + 9] = np.asarray(res.S).reshape(-1)
+        row[kernels.LOG_M2] = res.mahalanobis2
+        self.code[u] = _CODE_OF_STATUS[res.status]
+        self.n = u + 1
+
+    def put(self, u: int, z: np.ndarray, cov: np.ndarray) -> None:
+        """The measurement of row ``u``: ``z`` (3,) and ``cov`` (3, 3)."""
+        row = self.values[u]
+        row[kernels.LOG_Z:kernels.LOG_Z + 3] = z
+        row[kernels.LOG_COV:kernels.LOG_COV + 9] = cov.reshape(-1)
+
+    def to_log(self, t: np.ndarray) -> UpdateLog:
+        n, v = self.n, self.values[:self.n]
+        L = kernels
+        return UpdateLog(i=self.i[:n].copy(), j=self.j[:n].copy(), t_i=t[self.i[:n]], t_j=t[self.j[:n]],
+                         displacement=v[:, L.LOG_Z:L.LOG_Z + 3].copy(),
+                         covariance=v[:, L.LOG_COV:L.LOG_COV + 9].reshape(n, 3, 3).copy(),
+                         innovation=v[:, L.LOG_R:L.LOG_R + 3].copy(), S=v[:, L.LOG_S:L.LOG_S + 9].reshape(n, 3, 3).copy(),
+                         mahalanobis2=v[:, L.LOG_M2].copy(), status=_STATUS_OF_CODE[self.code[:n]])
 
 
 def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConfig | None = None,
@@ -187,9 +239,7 @@ def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConf
     n_blocks = (m - 1 + config.clone_every - 1) // config.clone_every
     var_blocks = np.empty((n_blocks + 1, 12))
     fast = ekf.use_kernels
-    # per measurement: i, j, z, cov, r, S, m2, status (separate lists, not tuples: tuples are
-    # tracked by the garbage collector, whose passes would then grow with the log)
-    log: tuple[list, ...] = tuple([] for _ in range(8))
+    log = _UpdateRows(0 if source is None else max(0, (m - 1) // config.update_every + 1))
     step = config.clone_every
 
     def store(local: int) -> None:
@@ -207,24 +257,10 @@ def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConf
     # sample a+1..b carries the sigmas after its block (block index ceil(local / clone_every))
     block_of = (np.arange(m) + step - 1) // step
     sig_all = np.sqrt(np.maximum(var_blocks[block_of], 0.0))
-    cols = log
-    ii = np.asarray(cols[0], dtype=np.int64)
-    jj = np.asarray(cols[1], dtype=np.int64)
-    updates = UpdateLog(
-        i=ii, j=jj, t_i=t[ii], t_j=t[jj],
-        displacement=np.asarray([_as_shape(z, (3,)) for z in cols[2]]).reshape(-1, 3),
-        covariance=np.asarray([_as_shape(c, (3, 3)) for c in cols[3]]).reshape(-1, 3, 3),
-        innovation=np.asarray(cols[4]).reshape(-1, 3), S=np.asarray(cols[5]).reshape(-1, 3, 3),
-        mahalanobis2=np.asarray(cols[6], dtype=float), status=np.asarray(cols[7], dtype=object).astype(str),
-    )
+    updates = log.to_log(t)
     return FilterResult(t=t[k0:], R=R_all, v=v_all, p=p_all, b_g=bg_all, b_a=ba_all, sigma_p=sig_all[:, 3:6],
                         sigma_theta=sig_all[:, 0:3], sigma_b_g=sig_all[:, 6:9], sigma_b_a=sig_all[:, 9:12],
                         updates=updates, stats=ekf.stats, config=config)
-
-
-def _log(log, i, j, z, cov, res) -> None:
-    for column, value in zip(log, (i, j, z, cov, res.innovation, res.S, res.mahalanobis2, res.status)):
-        column.append(value)
 
 
 def _measure(source, uses_frame, x, R_yaw, i, j):
@@ -236,6 +272,7 @@ def _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all
     c = ekf.config
     step, upd, win = c.clone_every, c.update_every, c.window
     uses_frame = bool(getattr(source, "uses_frame", False))
+    uses_window = bool(getattr(source, "uses_window", True))
     diag = np.diagonal(ekf.P)
     a, blk = 0, 0
     while a < m - 1:
@@ -248,13 +285,14 @@ def _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all
             if source is not None and b % upd == 0 and b >= win:
                 i = b - win
                 x, R_yaw = network_frame(gyro[k0 + i:k0 + b], accel[k0 + i:k0 + b], R_all[i:b])
+                x = x if uses_window else None
                 out = _measure(source, uses_frame, x, R_yaw, k0 + i, k0 + b)
                 if out is None:
                     ekf.stats.skipped += 1
                 else:
                     z, cov = out
                     res = ekf.update(i, b, z, cov)
-                    _log(log, k0 + i, k0 + b, z, cov, res)
+                    log.add(k0 + i, k0 + b, z, cov, res)
                     if res.status == ACCEPTED:
                         R_all[b], v_all[b], p_all[b] = ekf.R, ekf.v, ekf.p
                         bg_all[b], ba_all[b] = ekf.b_g, ekf.b_a
@@ -264,48 +302,86 @@ def _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all
 
 
 def _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log):
-    """The same loop through the compiled kernels: one call per block (propagation, result
-    rows, clone, variances), one per window (``kernels.network_window`` reproduces
-    ``network_frame``; a test compares them) and one per update."""
+    """The same loop through the compiled kernels, one call per block: the update waiting from
+    the previous block (its measurement read from, its innovation written into the log's row),
+    propagation, result rows, clone, variances and, before a measurement, the network window
+    (``kernels.network_window`` reproduces ``network_frame``; a test compares them). The
+    runner's clones are held by construction, so the slot check of :meth:`CloningEkf.update_row`
+    is not repeated here."""
     c = ekf.config
     step, upd, win, n_clones = c.clone_every, c.update_every, c.window, c.n_clones
     uses_frame = bool(getattr(source, "uses_frame", False))
+    uses_window = bool(getattr(source, "uses_window", True))
     gyro, accel = np.ascontiguousarray(gyro), np.ascontiguousarray(accel)
-    noise, fej = ekf.kernel_noise(), bool(c.first_estimates)
+    noise, fej, scale = ekf.kernel_noise(), bool(c.first_estimates), float(c.meas_cov_scale)
     P, g = ekf.P, ekf.g
     var_index = _SIGMA_INDEX.astype(np.int64)
+    no_x, no_R_yaw = np.empty((6, 0), dtype=np.float32), np.empty((3, 3))
+    values, codes, log_i, log_j = log.values, log.code, log.i, log.j
+    no_z, no_cov = np.zeros(3), np.zeros((3, 3))
+    pending, si, sj, z, cov = -1, 0, 0, no_z, no_cov  # the update waiting for the next call
+    # outcome counting and the gate choice happen in the kernel (kernels.fuse), on these counters
+    st = ekf.stats
+    counters = np.array([st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run],
+                        dtype=np.int64)
+    gate_chi2 = kernels.NO_GATE if c.gate_chi2 is None else float(c.gate_chi2)
+    max_gated = int(c.max_gated_in_a_row)
+    fuse_and_run_block, measure_fn = kernels.fuse_and_run_block, getattr(source, "measure", None)
     a, blk = 0, 0
     while a < m - 1:
         b = min(a + step, m - 1)
         blk += 1
         clone = b % step == 0
         slot = (b // step) % n_clones if clone else -1
+        measure = clone and source is not None and b % upd == 0 and b >= win
+        i = b - win
+        if measure:  # a fresh array per window: a source may keep it
+            x = np.empty((6, win), dtype=np.float32) if uses_window else no_x
+            R_yaw = np.empty((3, 3))
+        else:
+            x, R_yaw = no_x, no_R_yaw
         reproject = (ekf._blocks + 1) % REORTHONORMALISE_EVERY == 0
-        kernels.run_block(ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a, ekf._v_prior, ekf._p_prior, gyro, accel, dt, k0 + a,
-                          b - a, g, noise, fej, P, R_all, v_all, p_all, bg_all, ba_all, a, slot, not reproject,
-                          ekf.clone_R, ekf.clone_p, ekf.clone_R_fe, ekf.clone_p_fe, var_blocks, var_index, blk)
+        fuse_and_run_block(
+            pending, si, sj, scale, gate_chi2, max_gated, counters, z, cov, values, codes, ekf.R, ekf.v, ekf.p,
+            ekf.b_g, ekf.b_a, ekf._v_prior, ekf._p_prior, gyro, accel, dt, k0 + a, b - a, g, noise, fej, P, R_all,
+            v_all, p_all, bg_all, ba_all, a, slot, not reproject, ekf.clone_R, ekf.clone_p, ekf.clone_R_fe,
+            ekf.clone_p_fe, var_blocks, var_index, blk, i if measure else -1, x, R_yaw)
+        pending = -1
         ekf.end_block()
         if clone:
             if reproject:
                 ekf.record_clone(b, slot)
             else:
                 ekf.clone_index[slot] = b
-            if source is not None and b % upd == 0 and b >= win:
-                i = b - win
-                x, R_yaw = np.empty((6, win), dtype=np.float32), np.empty((3, 3))
-                kernels.network_window(gyro, accel, R_all, k0, i, b, x, R_yaw)
-                out = _measure(source, uses_frame, x, R_yaw, k0 + i, k0 + b)
-                if out is None:
-                    ekf.stats.skipped += 1
-                else:
-                    z, cov = out
-                    res = ekf.update(i, b, z, cov)
-                    _log(log, k0 + i, k0 + b, z, cov, res)
-                    if res.status == ACCEPTED:
-                        kernels.store_state(ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a, R_all, v_all, p_all, bg_all, ba_all,
-                                            b)
-                        kernels.store_variances(P, var_index, var_blocks, blk)
+        if measure:
+            x = x if uses_window else None
+            out = measure_fn(x, k0 + i, k0 + b, R_yaw=R_yaw) if uses_frame else measure_fn(x, k0 + i, k0 + b)
+            if out is None:
+                ekf.stats.skipped += 1
+            else:
+                u = log.n
+                log.n = u + 1
+                log_i[u], log_j[u] = k0 + i, k0 + b
+                z, cov = out
+                try:
+                    z, cov = np.asarray(z, dtype=float).reshape(-1), np.ascontiguousarray(cov, dtype=float)
+                    shaped = z.shape == (3,) and cov.shape == (3, 3)
+                except (TypeError, ValueError):
+                    shaped = False
+                if shaped:  # logged and fused by the next call
+                    pending, si, sj = u, (i // step) % n_clones, slot
+                else:  # not 3 and 3 x 3: rejected here, as CloningEkf.update does
+                    log.put(u, _as_shape(z, (3,), flatten=True), _as_shape(cov, (3, 3)))
+                    codes[u] = kernels.STATUS_INVALID_INPUT
+                    counters[kernels.N_INVALID] += 1
+                    z, cov = no_z, no_cov
         a = b
+    if pending >= 0:  # a measurement at the last sample
+        log.put(pending, z, cov)
+        kernels.fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a,
+                     ekf.clone_R, ekf.clone_p, ekf.clone_R_fe, ekf.clone_p_fe, values, codes, pending, R_all, v_all,
+                     p_all, bg_all, ba_all, a, var_index, var_blocks, blk)
+    (st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run) = (int(n) for n in counters)
 
 
 @dataclass
@@ -356,6 +432,7 @@ class GroundTruthSource:
     """
 
     uses_frame = True
+    uses_window = False
 
     def __init__(self, p_target, noise_sigma=0.01, seed: int = 0, frame: str = "true", q=None):
         self.p = np.asarray(p_target, dtype=float)
@@ -370,16 +447,39 @@ class GroundTruthSource:
         self.frame = frame
         self.cov = np.diag(self.sigma**2)
         self.rng = np.random.default_rng(seed)
+        self._noise = np.empty((0, 3))  # sigma * standard normals drawn ahead, a block at a time
+        self._next = 0
+        self._tables: dict[int, np.ndarray] = {}  # j - i -> true-frame displacements for every i
+
+    NOISE_BLOCK = 4096
+    """Noise rows drawn per call of the generator: the same stream as one draw per measurement
+    (``Generator.standard_normal`` fills sequentially), at a fraction of the call overhead."""
+
+    def _true_displacements(self, w: int) -> np.ndarray:
+        """``R_yaw(true at i)^T (p[i + w] - p[i])`` for every ``i``, (N - w, 3): what the filter
+        asks for is always the same span, so one vectorised pass replaces per-call arithmetic."""
+        table = self._tables.get(w)
+        if table is None:
+            d = self.p[w:] - self.p[:-w]
+            c, s = self._cos[:len(d)], self._sin[:len(d)]
+            table = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
+            self._tables[w] = table
+        return table
 
     def measure(self, x, i: int, j: int, R_yaw=None):
-        d = self.p[j] - self.p[i]
-        if self.frame == "true":
-            c, s = self._cos[i].item(), self._sin[i].item()
-            d0, d1, d2 = d.tolist()  # plain floats: the same IEEE products, without numpy-scalar overhead
-            disp = np.array([c * d0 + s * d1, -s * d0 + c * d1, d2])
+        if self._next == len(self._noise):
+            self._noise, self._next = self.sigma * self.rng.standard_normal((self.NOISE_BLOCK, 3)), 0
+        noise = self._noise[self._next]
+        self._next += 1
+        if self.frame == "true" and 0 <= i < j:
+            disp = self._true_displacements(j - i)[i]
+        elif self.frame == "true":  # not a forward span: the same arithmetic, once
+            d = self.p[j] - self.p[i]
+            c, s = self._cos[i], self._sin[i]
+            disp = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
         else:
-            disp = R_yaw.T @ d
-        return disp + self.sigma * self.rng.standard_normal(3), self.cov.copy()
+            disp = R_yaw.T @ (self.p[j] - self.p[i])
+        return disp + noise, self.cov.copy()
 
 
 __all__ = [
