@@ -33,24 +33,10 @@ propagation of the whole covariance.
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
-try:  # optional accelerator
-    if os.environ.get("XIONET_SIM_NO_NUMBA"):
-        raise ImportError("disabled by XIONET_SIM_NO_NUMBA")
-    from numba import njit
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised where numba is absent
-    HAVE_NUMBA = False
-
-    def njit(*args, **kwargs):
-        """Stand-in decorator: the functions stay plain Python and are never called."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-
+from .._numba import HAVE_NUMBA, njit  # noqa: F401 - HAVE_NUMBA re-exported (kernels.HAVE_NUMBA)
 from .so3 import SERIES_ANGLE, SMALL_ANGLE
 
 (STATUS_ACCEPTED, STATUS_GATED, STATUS_INVALID_INPUT, STATUS_INVALID_COV, STATUS_INVALID_S,

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import frames
+from .._numba import HAVE_NUMBA, njit
 
 
 @dataclass(frozen=True)
@@ -39,26 +40,36 @@ class MahonyConfig:
 def mahony(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, q0: np.ndarray, config: MahonyConfig | None = None) -> np.ndarray:
     """World-from-sensor quaternions (N, 4) estimated from ``gyro``/``accel`` (N, 3), starting at ``q0``.
 
-    The recursion runs on plain Python floats: per-sample numpy calls on 3-vectors cost more
-    than the arithmetic (this filter runs on every simulated sequence).
+    The recursion (:func:`_mahony_loop`) is compiled when numba is installed; without it, it
+    runs on plain Python floats and lists (per-sample numpy calls on 3-vectors cost more than
+    the arithmetic, and this filter runs on every simulated sequence).
     """
     cfg = config or MahonyConfig()
     n = t.shape[0]
     out = np.empty((n, 4))
     w, x, y, z = (float(c) for c in frames.normalize(np.asarray(q0, dtype=float)))
-    bx = by = bz = 0.0
     out[0] = (w, x, y, z)
-    dts = np.diff(np.asarray(t, dtype=float)).tolist()
-    gyro_l = np.asarray(gyro, dtype=float).tolist()
-    accel_l = np.asarray(accel, dtype=float).tolist()
-    g, gate, kp, ki, lim = frames.GRAVITY, cfg.accel_gate * frames.GRAVITY, cfg.kp, cfg.ki, cfg.bias_limit
-    for k in range(1, n):
+    dts = np.diff(np.asarray(t, dtype=float))
+    gyro, accel = np.ascontiguousarray(gyro, dtype=float), np.ascontiguousarray(accel, dtype=float)
+    if not HAVE_NUMBA:
+        dts, gyro, accel = dts.tolist(), gyro.tolist(), accel.tolist()
+    _mahony_loop(dts, gyro, accel, w, x, y, z, frames.GRAVITY, cfg.accel_gate * frames.GRAVITY, cfg.kp, cfg.ki,
+                 cfg.bias_limit, out)
+    return frames.canonical(out)
+
+
+@njit(cache=True)
+def _mahony_loop(dts, gyro, accel, w, x, y, z, g, gate, kp, ki, lim, out):
+    """Rows 1.. of ``out`` from the initial quaternion ``(w, x, y, z)``; ``gyro``/``accel``
+    indexed ``[k][axis]`` (numpy arrays compiled, lists interpreted)."""
+    bx = by = bz = 0.0
+    for k in range(1, out.shape[0]):
         dt = dts[k - 1]
         # predicted up direction in the sensor frame = R^T e_z (third row of R)
         ux, uy, uz = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z
-        ax, ay, az = accel_l[k]
+        ax, ay, az = accel[k][0], accel[k][1], accel[k][2]
         na = math.sqrt(ax * ax + ay * ay + az * az)
-        gx, gy, gz = gyro_l[k]
+        gx, gy, gz = gyro[k][0], gyro[k][1], gyro[k][2]
         ox, oy, oz = gx - bx, gy - by, gz - bz
         if na > 1e-6:
             ax, ay, az = ax / na, ay / na, az / na
@@ -84,8 +95,7 @@ def mahony(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, q0: np.ndarray, c
                       w * dz + x * dy - y * dx + z * dw)
         norm = math.sqrt(w * w + x * x + y * y + z * z)
         w, x, y, z = w / norm, x / norm, y / norm, z / norm
-        out[k] = (w, x, y, z)
-    return frames.canonical(out)
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = w, x, y, z
 
 
 def initial_attitude(accel0: np.ndarray, yaw: float) -> np.ndarray:

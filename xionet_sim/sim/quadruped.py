@@ -38,6 +38,7 @@ import mujoco
 import numpy as np
 
 from .. import frames
+from .._numba import njit
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, resample, validate
 from ..errors import ConfigError, SimulationError
 from .orientation_filter import mahony
@@ -153,8 +154,9 @@ def leg_fk(q: np.ndarray, hips: np.ndarray, offsets: np.ndarray, l1: float, l2: 
 class GaitController:
     """Velocity-command controller; call :meth:`update` at :data:`CONTROL_RATE_HZ`.
 
-    Written for speed: per tick it costs a few tens of microseconds (scalar Python for the
-    3-vectors, whole-array numpy for the four legs), against 5 MuJoCo steps of ~13 us each.
+    Written for speed: the gait state machine is scalar Python, the four legs (foot targets,
+    IK, load feed-forward) one compiled call (:func:`_legs`, numba when installed); per tick
+    ~14 us, against 5 MuJoCo steps of ~12 us each (28 us with the legs interpreted).
     """
 
     def __init__(self, spec: RobotSpec, params: ControllerParams | None = None):
@@ -178,23 +180,19 @@ class GaitController:
         self.cmd_lo = (g.min_vx * scale, -g.max_vy * scale, -g.max_yaw_rate * scale)
         self.cmd_hi = (g.max_vx * scale, g.max_vy * scale, g.max_yaw_rate * scale)
         self.cmd_rate = (g.max_accel, g.max_accel, g.max_yaw_accel)
-        self._nom = self.nominal[:, :2].tolist()
         self._offsets = self.offsets.tolist()
-        self._hips = self.hips.tolist()
-        self._abd = self.abd.tolist()
-        self._knee = self.knee.tolist()
         self.reset()
 
     # -- state
     def reset(self, phys: QuadrupedPhysics | None = None) -> None:
         """Back to standing on the nominal footholds; ``phys`` (when given) caches the servo
         gains, which domain randomisation may have changed."""
-        self._kp = phys.actuator_kp().tolist() if phys is not None else None
+        self._kp = phys.actuator_kp().copy() if phys is not None else None
         self.phase = 0.0
         self.standing = True
         self.idle_time = 1e9
-        self.targets = self.nominal.tolist()
-        self.lift = self.nominal.tolist()
+        self.targets = self.nominal.copy()  # (4, 3) foot targets, trunk frame (updated in place)
+        self.lift = self.nominal.copy()  # (4, 3) where each swing started
         self.in_stance = [True, True, True, True]
         self.v_filt = [0.0, 0.0, 0.0]
         self.integral = [0.0, 0.0, 0.0]
@@ -215,8 +213,9 @@ class GaitController:
         # clamp to the robot's limits, then rate-limit
         cmd = [0.0, 0.0, 0.0]
         idle = True
+        target = target_cmd.tolist() if isinstance(target_cmd, np.ndarray) else [float(c) for c in target_cmd]
         for j in range(3):
-            want = min(max(float(target_cmd[j]), self.cmd_lo[j]), self.cmd_hi[j])
+            want = min(max(target[j], self.cmd_lo[j]), self.cmd_hi[j])
             step = self.cmd_rate[j] * dt
             c = self.command[j] + min(max(want - self.command[j], -step), step)
             cmd[j] = c
@@ -248,9 +247,9 @@ class GaitController:
             stance = [x < duty for x in ph]
             prev = self.in_stance
             touchdown = [s and not q for s, q in zip(stance, prev)]
-            if any(touchdown):
+            if True in touchdown:
                 # stance starts from the actual touchdown point
-                feet = phys.foot_positions_trunk().tolist()
+                feet = phys.foot_positions_trunk()
                 for i in range(4):
                     if touchdown[i]:
                         self.targets[i] = feet[i]
@@ -260,60 +259,73 @@ class GaitController:
                     stance = [True, True, True, True]
             for i in range(4):
                 if prev[i] and not stance[i]:
-                    self.lift[i] = list(self.targets[i])
+                    self.lift[i] = self.targets[i]
         self.in_stance = stance
 
-        # per-leg foot targets, IK and load feed-forward in scalar Python: for four legs this
-        # is several times faster than numpy's per-call overhead
+        # per-leg foot targets, IK and load feed-forward: one compiled call (numba) for the legs
         h = self.height
         k_h = min(1.0, dt / p.height_tau_s)
-        l1, l2 = self.spec.thigh_length, self.spec.calf_length
         half = 0.5 * duty * self.period
         rx = p.raibert_gain * (vf[0] - cmd[0])
         ry = p.raibert_gain * (vf[1] - cmd[1])
         n_st = sum(stance)
         load = self.weight / max(n_st, 1) if p.load_feedforward else 0.0
-        r2 = phys.trunk_rotmat()[2].tolist()
+        r20, r21, r22 = phys.trunk_rotmat()[2].tolist()
         # integral leveller: the world up direction in the trunk frame is r2; its x, y parts
         # are the trunk's pitch and roll from level
         lim = math.tan(p.level_max_rad)
         lv = self.level
-        lv[0] = min(max(lv[0] + p.level_gain * r2[0] * dt, -lim), lim)
-        lv[1] = min(max(lv[1] + p.level_gain * r2[1] * dt, -lim), lim)
-        kp = self._kp or phys.actuator_kp().tolist()
-        tg, lift = self.targets, self.lift
-        out = []
-        for i in range(4):
-            x, y, z = tg[i]
-            if stance[i]:
-                x, y = x - (vx - wz * y) * dt, y - (vy + wz * x) * dt
-                z += (-h + lv[0] * x + lv[1] * y - z) * k_h
-            else:
-                si = min(max((ph[i] - duty) / (1.0 - duty), 0.0), 1.0)
-                nx, ny = self._nom[i]
-                fx = nx + (vx - wz * ny) * half + rx
-                fy = ny + (vy + wz * nx) * half + ry
-                b = si * si * (3.0 - 2.0 * si)
-                lx, ly, lz = lift[i]
-                x = lx + (fx - lx) * b
-                y = ly + (fy - ly) * b
-                z_end = -h + lv[0] * fx + lv[1] * fy
-                z = lz + (z_end - lz) * b + self.swing_height * 0.5 * (1.0 - math.cos(2.0 * math.pi * si))
-            tg[i] = [x, y, z]
-            hx, hy, hz = self._hips[i]
-            if stance[i] and load:
-                out.extend(_leg_ik_loaded(x - hx, y - hy, z - hz, self._abd[i], self._knee[i], l1, l2, r2, load, kp[i]))
-            else:
-                out.extend(_leg_ik_scalar(x - hx, y - hy, z - hz, self._abd[i], self._knee[i], l1, l2))
-        phys.set_joint_targets(out)
+        lv[0] = min(max(lv[0] + p.level_gain * r20 * dt, -lim), lim)
+        lv[1] = min(max(lv[1] + p.level_gain * r21 * dt, -lim), lim)
+        kp = self._kp if self._kp is not None else phys.actuator_kp()
+        ctrl, actuators = phys.joint_target_buffer()
+        _legs(tuple(stance), tuple(ph), self.targets, self.lift, self.nominal, self.hips, self.abd, self.knee, kp,
+              ctrl, actuators, vx, vy, wz, dt, k_h, h, lv[0], lv[1], half, rx, ry, duty, self.swing_height,
+              self.spec.thigh_length, self.spec.calf_length, r20, r21, r22, load)
         return self.command
 
     @property
     def foot_targets(self) -> np.ndarray:
         """(4, 3) current foot targets in the trunk frame, m."""
-        return np.array(self.targets)
+        return self.targets.copy()
 
 
+@njit(cache=True)
+def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, h, lv0, lv1, half,
+          rx, ry, duty, swing_height, l1, l2, r20, r21, r22, load):
+    """The per-leg part of :meth:`GaitController.update`: move each foot target (stance feet
+    at ``-(v + omega x r)``, lowered onto the levelled height plane; swing feet along a smooth
+    step towards the Raibert foothold), solve its IK, offset stance legs by the load
+    deflection (``load`` > 0) and write the 12 joint targets into ``ctrl[actuators]``.
+    ``tg`` and ``lift`` (4, 3) are updated in place. Compiled when numba is installed (a
+    tenth of the interpreted cost at 200 calls per simulated second)."""
+    for i in range(4):
+        x, y, z = tg[i, 0], tg[i, 1], tg[i, 2]
+        if stance[i]:
+            x, y = x - (vx - wz * y) * dt, y - (vy + wz * x) * dt
+            z += (-h + lv0 * x + lv1 * y - z) * k_h
+        else:
+            si = min(max((ph[i] - duty) / (1.0 - duty), 0.0), 1.0)
+            nx, ny = nominal[i, 0], nominal[i, 1]
+            fx = nx + (vx - wz * ny) * half + rx
+            fy = ny + (vy + wz * nx) * half + ry
+            b = si * si * (3.0 - 2.0 * si)
+            lx, ly, lz = lift[i, 0], lift[i, 1], lift[i, 2]
+            x = lx + (fx - lx) * b
+            y = ly + (fy - ly) * b
+            z_end = -h + lv0 * fx + lv1 * fy
+            z = lz + (z_end - lz) * b + swing_height * 0.5 * (1.0 - math.cos(2.0 * math.pi * si))
+        tg[i, 0], tg[i, 1], tg[i, 2] = x, y, z
+        q1, q2, q3 = _leg_ik_scalar(x - hips[i, 0], y - hips[i, 1], z - hips[i, 2], abd[i], knee[i], l1, l2)
+        if stance[i] and load != 0.0:
+            j1, j2, j3 = _vertical_jacobian(q1, q2, q3, abd[i], l1, l2, r20, r21, r22)
+            q1, q2, q3 = q1 - j1 * load / kp[i, 0], q2 - j2 * load / kp[i, 1], q3 - j3 * load / kp[i, 2]
+        ctrl[actuators[3 * i]] = q1
+        ctrl[actuators[3 * i + 1]] = q2
+        ctrl[actuators[3 * i + 2]] = q3
+
+
+@njit(cache=True)
 def _leg_ik_scalar(x, y, z, off, knee, l1, l2):
     """:func:`leg_ik` for one leg, foot relative to its hip, in scalar floats."""
     L = math.sqrt(max(y * y + z * z - off * off, 1e-6))
@@ -324,15 +336,7 @@ def _leg_ik_scalar(x, y, z, off, knee, l1, l2):
     return q1, q2, q3
 
 
-def _leg_ik_loaded(x, y, z, off, knee, l1, l2, r2, load, kp):
-    """IK plus the load feed-forward for a stance leg: the joint targets are offset by the
-    servo deflection ``tau / kp`` under the joint torques ``tau = -J_z^T F`` that balance a
-    vertical ground reaction ``F = load`` (J_z: d(foot world z)/dq)."""
-    q1, q2, q3 = _leg_ik_scalar(x, y, z, off, knee, l1, l2)
-    j1, j2, j3 = _vertical_jacobian(q1, q2, q3, off, l1, l2, r2[0], r2[1], r2[2])
-    return q1 - j1 * load / kp[0], q2 - j2 * load / kp[1], q3 - j3 * load / kp[2]
-
-
+@njit(cache=True)
 def _vertical_jacobian(q1, q2, q3, off, l1, l2, r20, r21, r22):
     """d(foot world z)/dq for one leg: the analytic derivative of :func:`leg_fk` projected
     on the world vertical (``r2*`` = last row of the world-from-trunk rotation)."""
@@ -412,11 +416,11 @@ class Simulator:
 
     def check_fall(self, t: float) -> None:
         """Raise SimulationError when the trunk tilts or sinks beyond the fall limits."""
-        R = self.phys.trunk_rotmat()
-        feet_z = self.phys.foot_positions_world()[:, 2]
-        height = self.phys.trunk_position()[2] - float(np.mean(feet_z))
-        if R[2, 2] < math.cos(MAX_TILT_RAD) or height < MIN_HEIGHT_FRACTION * self.controller.height:
-            tilt = math.degrees(math.acos(min(max(R[2, 2], -1.0), 1.0)))
+        up_z = float(self.phys.trunk_rotmat()[2, 2])  # cos(tilt)
+        feet_z = self.phys.foot_positions_world()[:, 2].tolist()
+        height = float(self.phys.trunk_position()[2]) - sum(feet_z) / len(feet_z)
+        if up_z < math.cos(MAX_TILT_RAD) or height < MIN_HEIGHT_FRACTION * self.controller.height:
+            tilt = math.degrees(math.acos(min(max(up_z, -1.0), 1.0)))
             raise SimulationError(
                 f"{self.spec.name}: fell at t={t:.2f} s (tilt {tilt:.0f} deg, trunk {height:.3f} m above the feet; "
                 f"limits {math.degrees(MAX_TILT_RAD):.0f} deg, {MIN_HEIGHT_FRACTION * self.controller.height:.3f} m)"

@@ -351,6 +351,11 @@ class QuadrupedPhysics:
     def set_joint_targets(self, q: np.ndarray) -> None:
         self._ctrl[self.actuator_ids] = np.ravel(q)
 
+    def joint_target_buffer(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(ctrl, actuator_ids)``: MjData's control vector and where the 12 leg targets go,
+        for a compiled controller that writes them in place."""
+        return self._ctrl, self.actuator_ids
+
     def actuator_kp(self) -> np.ndarray:
         """(4, 3) position gains of the leg actuators, N m/rad."""
         return self.model.actuator_gainprm[self.actuator_ids, 0].reshape(4, 3)
