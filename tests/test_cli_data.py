@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -62,6 +63,9 @@ def test_convert_go2_resamples_and_info_reads_a_sequence_file(tmp_path, capsys):
     assert main(["data", "convert", "--from", "go2csv", str(tmp_path / "raw"), str(dst), "--split", "val"]) == 0
     store = DatasetStore(dst)
     assert store.names(split="val") == ["a", "b"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert dst.stat().st_mode & 0o777 == 0o777 & ~umask  # not the 0700 of its temporary name
     seq = store.load("a")
     assert seq.rate_hz == pytest.approx(200.0) and seq.meta["native_rate_hz"] == pytest.approx(100.0)
     assert seq.platform == "quadruped" and seq.body_p is not None

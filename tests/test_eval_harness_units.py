@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from xionet_sim.errors import BenchmarkError, ConfigError
-from xionet_sim.eval.cache import StageCache, content_key
+from xionet_sim.eval import cache as cache_mod
+from xionet_sim.eval.benchmark import STAGE_SOURCES
+from xionet_sim.eval.cache import StageCache, content_key, source_fingerprint
 from xionet_sim.eval.report import aggregate, render_markdown, rerender, write_report
 from xionet_sim.eval.suite import SUITE_DIR, load_suite
 
@@ -69,6 +71,26 @@ def _fake_results(tmp_path):
             "coverage": [{"loss": "Huber-Gaussian", "platform": "quadruped", "windows": 5,
                           "coverage_3sigma": [0.99, 0.98, 1.0], "mean_nees": 2.9}],
             "metric_definitions": {"ate": "def"}, "notes": ["a note"]}
+
+
+def test_stage_keys_follow_the_code(tmp_path, monkeypatch):
+    """Editing a source that a stage depends on changes its fingerprint (so the stage reruns);
+    other files do not; every declared stage source exists in the package."""
+    for parts in STAGE_SOURCES.values():
+        assert len(source_fingerprint(*parts)) == 16
+    (tmp_path / "sim").mkdir()
+    (tmp_path / "sim" / "a.py").write_text("x = 1\n")
+    (tmp_path / "sim" / "notes.txt").write_text("not code")
+    (tmp_path / "frames.py").write_text("y = 2\n")
+    monkeypatch.setattr(cache_mod, "PACKAGE_ROOT", tmp_path)
+    fp = source_fingerprint.__wrapped__  # uncached
+    before = fp("sim", "frames.py")
+    (tmp_path / "sim" / "notes.txt").write_text("edited")
+    assert fp("sim", "frames.py") == before
+    (tmp_path / "sim" / "a.py").write_text("x = 2\n")
+    assert fp("sim", "frames.py") != before
+    with pytest.raises(FileNotFoundError, match="models"):
+        fp("models")
 
 
 def test_report_tables_mark_best_and_rerender(tmp_path):

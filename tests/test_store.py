@@ -48,3 +48,21 @@ def test_bad_store_errors(tmp_path):
     (tmp_path / "junk.h5").write_text("not hdf5")
     with pytest.raises(StoreError, match="junk.h5"):
         read_sequence(tmp_path / "junk.h5")
+
+
+def test_written_files_and_folders_get_the_usual_permissions(tmp_path):
+    """Temporary names are created 0600/0700; what is renamed into place must not stay that way."""
+    from xionet_sim.data.formats import ronin
+
+    old = os.umask(0o022)
+    try:
+        store = DatasetStore(tmp_path / "ds", create=True)
+        store.add(make_sequence(name="a"), "train")
+        ronin.write([make_sequence(name="b")], tmp_path / "ronin_b")
+    finally:
+        os.umask(old)
+    for path in (tmp_path / "ds" / "manifest.json", tmp_path / "ds" / "sequences" / "a.h5"):
+        assert path.stat().st_mode & 0o777 == 0o644, path
+    assert (tmp_path / "ronin_b").stat().st_mode & 0o777 == 0o755
+    for path in (tmp_path / "ronin_b").rglob("*"):
+        assert path.stat().st_mode & 0o777 == (0o755 if path.is_dir() else 0o644), path

@@ -32,7 +32,7 @@ import h5py
 
 from ..data import formats
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, resample, validate
-from ..data.store import SPLITS, DatasetStore, read_sequence
+from ..data.store import SPLITS, DatasetStore, read_sequence, usual_mode
 from ..errors import ConfigError, StoreError
 
 SPLIT_FRACTIONS = (70, 85)
@@ -243,6 +243,7 @@ def convert(fmt_name: str, src: Path, dst: Path, rate: float = CANONICAL_RATE_HZ
         if fresh:
             if dst.exists():
                 dst.rmdir()  # an empty folder the user made
+            usual_mode(work)
             os.replace(work, dst)
     except BaseException:
         if fresh:

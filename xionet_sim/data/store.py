@@ -34,6 +34,15 @@ SEQUENCE_DIR = "sequences"
 SPLITS = ("train", "val", "test")
 
 
+def usual_mode(path: str | os.PathLike) -> None:
+    """Give ``path`` the permissions a plain ``open``/``mkdir`` would have (0666 / 0777 less
+    the umask): ``tempfile`` creates its files 0600 and folders 0700, which, renamed into
+    place, would hide a dataset from everyone but its writer."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, (0o777 if os.path.isdir(path) else 0o666) & ~umask)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = ""):
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success."""
@@ -43,6 +52,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = ""):
     os.close(fd)
     try:
         yield Path(tmp)
+        usual_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -28,7 +28,7 @@ from ..errors import BenchmarkError, XIONetSimError
 from ..filter.ekf import EkfConfig
 from ..models.classifier import Router
 from . import metrics
-from .cache import StageCache, content_key
+from .cache import StageCache, content_key, source_fingerprint
 from .pipeline import ModelSource, RoutedSource, TrajectoryResult, run_ekf, run_network_only
 from .suite import ModelSpec, Suite
 
@@ -38,6 +38,17 @@ QUADRUPED_ROBOTS = ("go2", "anymal")
 def platform_of(sim_platform: str) -> str:
     """Platform label (the classifier's classes) of a simulator name."""
     return "quadruped" if sim_platform in QUADRUPED_ROBOTS else sim_platform
+
+
+
+
+STAGE_SOURCES = {
+    "sim": ("sim", "assets", "data", "frames.py"),
+    "real": ("data", "frames.py"),
+    "train": ("models", "train", "data"),
+    "eval": ("filter", "eval/pipeline.py", "eval/metrics.py", "models", "data/windows.py"),
+}
+"""The package sources each kind of stage depends on: their hash is part of its cache key."""
 
 
 @dataclass
@@ -83,7 +94,7 @@ class Harness:
 
         t0 = time.perf_counter()
         for ds in self.suite.sim:
-            key = content_key("sim", dataclasses.asdict(ds))
+            key = content_key("sim", dataclasses.asdict(ds), source_fingerprint(*STAGE_SOURCES["sim"]))
             d = self.cache.dir("data", key)
             if self.cache.done("data", key) is None:
                 self.log(f"[data] generating {ds.name}: {ds.sequences} x {ds.duration:.0f} s {ds.platform} ({ds.imu} IMU)")
@@ -99,7 +110,7 @@ class Harness:
                 self.notes.append(f"real dataset '{rd.name}' skipped: {rd.path} not found")
                 self.log(f"[data] {rd.name}: skipped ({rd.path} not found)")
                 continue
-            key = content_key("real", dataclasses.asdict(rd), str(path))
+            key = content_key("real", dataclasses.asdict(rd), str(path), source_fingerprint(*STAGE_SOURCES["real"]))
             d = self.cache.dir("data", key)
             if self.cache.done("data", key) is None:
                 self.log(f"[data] reading {rd.name} ({rd.format}) from {path}")
@@ -167,7 +178,7 @@ class Harness:
             seed=self.suite.seed,
             device="cpu" if budget.device == "cpu" else "auto",
         )
-        key = content_key("train", to_dict(cfg) | {"data": [r.key for r in refs]})
+        key = content_key("train", to_dict(cfg) | {"data": [r.key for r in refs]}, source_fingerprint(*STAGE_SOURCES["train"]))
         d = self.cache.dir("train", key)
         done = self.cache.done("train", key)
         if done is None:
@@ -233,7 +244,8 @@ class Harness:
 
     def evaluate(self, method: str, key_parts: list, ref: DataRef, name: str, runner) -> dict:
         """Score one method on one sequence (cached); ``runner(seq) -> (TrajectoryResult, extra)``."""
-        key = content_key("eval", method, key_parts, ref.key, name, to_dict(self.ekf_config), self.suite.rte_window_s)
+        key = content_key("eval", method, key_parts, ref.key, name, to_dict(self.ekf_config), self.suite.rte_window_s,
+                          source_fingerprint(*STAGE_SOURCES["eval"]))
         done = self.cache.done("eval", key)
         if done is not None:
             return done

@@ -1,13 +1,16 @@
 """Content-addressed caching of benchmark stages, so a re-run only redoes what changed.
 
-A stage's key is the hash of everything that determines its output: its own configuration and
-the keys of the stages it consumes (a training run's key includes its datasets' keys, an
-evaluation's key includes its checkpoint's key). Outputs live in ``CACHE/<kind>/<key>/`` and
-count as done only when the stage's ``done.json`` marker is there, which is written last.
+A stage's key is the hash of everything that determines its output: its own configuration, the
+source of the code that computes it (:func:`source_fingerprint`: editing the simulator
+regenerates the simulated data, editing a model retrains it) and the keys of the stages it
+consumes (a training run's key includes its datasets' keys, an evaluation's key includes its
+checkpoint's key). Outputs live in ``CACHE/<kind>/<key>/`` and count as done only when the
+stage's ``done.json`` marker is there, which is written last.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import shutil
@@ -18,6 +21,27 @@ from .. import __version__
 from ..data.store import write_json_atomic
 
 DONE = "done.json"
+
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+"""The installed ``xionet_sim`` folder, whose sources :func:`source_fingerprint` hashes."""
+
+
+@functools.cache
+def source_fingerprint(*parts: str) -> str:
+    """A hash of the package sources under ``parts`` (folders or files relative to the package,
+    e.g. ``"sim"``, ``"assets"``, ``"frames.py"``): Python files and MJCF assets, by path and
+    content. Part of a stage key, so that a cached stage is redone when its code changes."""
+    h = hashlib.sha256()
+    for part in parts:
+        base = PACKAGE_ROOT / part
+        files = [base] if base.is_file() else sorted(p for p in base.rglob("*") if p.suffix in (".py", ".xml"))
+        if not files or not all(f.is_file() for f in files):
+            raise FileNotFoundError(f"source_fingerprint: no sources at {base}")
+        for f in files:
+            h.update(str(f.relative_to(PACKAGE_ROOT)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def content_key(*parts: Any) -> str:

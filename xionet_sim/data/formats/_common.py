@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import DataFormatError, StoreError
+from ..store import usual_mode
 
 G_STANDARD = 9.80665
 """Standard gravity (m/s^2) used to convert accelerometers that report units of g."""
@@ -112,6 +113,7 @@ def atomic_dir(out_dir: str | os.PathLike) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".partial", dir=out_dir.parent))
     try:
         yield tmp
+        usual_mode(tmp)
         os.replace(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
