@@ -44,6 +44,35 @@ def test_leg_kernel_compiled_equals_interpreted():
 
 
 @needs_numba
+def test_control_tick_compiled_equals_interpreted():
+    """Every tick of 3.5 s of walk, stop and freeze (touchdowns, lift-offs, the idle stand):
+    the interpreted tick from the same state gives the same state and joint targets."""
+    import mujoco
+
+    sim = Simulator.build("go2", SceneParams("flat"))
+    sim.reset()
+    c, phys = sim.controller, sim.phys
+    m, d = phys.model, phys.data
+    names = ("_clock", "command", "v_filt", "integral", "level", "in_stance", "targets", "lift")
+    saw_stand = saw_walk = False
+    for k in range(700):
+        target = np.array([0.5, 0.1, 0.3]) if k < 300 else np.zeros(3)
+        views = phys.controller_views()
+        state = [getattr(c, n).copy() for n in names]
+        ctrl = views[6].copy()
+        quadruped._tick.py_func(target, 0.005, c._par, *state, c.nominal, c.hips, c.abd, c.knee, c._kp, *views[:6],
+                                ctrl, views[7])
+        c.update(phys, target, 0.005)
+        for n, ref in zip(names, state):
+            np.testing.assert_array_equal(getattr(c, n), ref, err_msg=n)
+        np.testing.assert_array_equal(views[6], ctrl)
+        saw_stand |= k > 300 and c.standing
+        saw_walk |= not c.standing
+        mujoco.mj_step(m, d, sim.substeps)
+    assert saw_walk and saw_stand
+
+
+@needs_numba
 def test_mahony_loop_compiled_equals_interpreted():
     rng = np.random.default_rng(1)
     n = 500

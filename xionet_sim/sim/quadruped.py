@@ -80,6 +80,16 @@ GAITS = {
 # a lateral support line; it is left out until it has a balance term.
 
 
+(P_LO, P_HI, P_RATE) = (0, 3, 6)
+"""Offsets into ``GaitController._par`` (the controller's constants, one array for the compiled
+tick) of the command limits and rate limits, 3 each; then single entries, then the 4 leg phase
+offsets."""
+(P_TAU, P_KI, P_IMAX, P_IDLE_DELAY, P_HEIGHT_TAU, P_RAIBERT, P_LEVEL_GAIN, P_LEVEL_LIM, P_LOAD_FF, P_WEIGHT, P_DUTY,
+ P_PERIOD, P_SWING, P_HEIGHT, P_L1, P_L2) = range(9, 25)
+P_OFFSETS = 25
+P_SIZE = 29
+
+
 @dataclass
 class ControllerParams:
     """Gains and timing of the controller; defaults suit both bundled robots.
@@ -154,9 +164,9 @@ def leg_fk(q: np.ndarray, hips: np.ndarray, offsets: np.ndarray, l1: float, l2: 
 class GaitController:
     """Velocity-command controller; call :meth:`update` at :data:`CONTROL_RATE_HZ`.
 
-    Written for speed: the gait state machine is scalar Python, the four legs (foot targets,
-    IK, load feed-forward) one compiled call (:func:`_legs`, numba when installed); per tick
-    ~14 us, against 5 MuJoCo steps of ~12 us each (28 us with the legs interpreted).
+    Written for speed: a tick is one compiled call (:func:`_tick`, numba when installed) on the
+    controller's state arrays and MjData's buffers, ~3 us against 5 MuJoCo steps of ~12 us
+    each (~45 us interpreted, without numba).
     """
 
     def __init__(self, spec: RobotSpec, params: ControllerParams | None = None):
@@ -180,7 +190,18 @@ class GaitController:
         self.cmd_lo = (g.min_vx * scale, -g.max_vy * scale, -g.max_yaw_rate * scale)
         self.cmd_hi = (g.max_vx * scale, g.max_vy * scale, g.max_yaw_rate * scale)
         self.cmd_rate = (g.max_accel, g.max_accel, g.max_yaw_accel)
-        self._offsets = self.offsets.tolist()
+        par = np.zeros(P_SIZE)
+        par[P_LO:P_LO + 3], par[P_HI:P_HI + 3], par[P_RATE:P_RATE + 3] = self.cmd_lo, self.cmd_hi, self.cmd_rate
+        par[P_OFFSETS:P_OFFSETS + 4] = self.offsets
+        for index, value in ((P_TAU, p.velocity_tau_s), (P_KI, p.velocity_ki), (P_IMAX, p.velocity_i_max),
+                             (P_IDLE_DELAY, p.idle_stand_delay_s), (P_HEIGHT_TAU, p.height_tau_s),
+                             (P_RAIBERT, p.raibert_gain), (P_LEVEL_GAIN, p.level_gain),
+                             (P_LEVEL_LIM, math.tan(p.level_max_rad)), (P_LOAD_FF, float(p.load_feedforward)),
+                             (P_WEIGHT, self.weight), (P_DUTY, self.duty), (P_PERIOD, self.period),
+                             (P_SWING, self.swing_height), (P_HEIGHT, self.height), (P_L1, spec.thigh_length),
+                             (P_L2, spec.calf_length)):
+            par[index] = value
+        self._par = par
         self.reset()
 
     # -- state
@@ -188,16 +209,28 @@ class GaitController:
         """Back to standing on the nominal footholds; ``phys`` (when given) caches the servo
         gains, which domain randomisation may have changed."""
         self._kp = phys.actuator_kp().copy() if phys is not None else None
-        self.phase = 0.0
-        self.standing = True
-        self.idle_time = 1e9
-        self.targets = self.nominal.copy()  # (4, 3) foot targets, trunk frame (updated in place)
+        # the state, as arrays the compiled tick updates in place
+        self._clock = np.array([0.0, 1.0, 1e9])  # gait phase, standing (1/0), idle time (s)
+        self.targets = self.nominal.copy()  # (4, 3) foot targets, trunk frame
         self.lift = self.nominal.copy()  # (4, 3) where each swing started
-        self.in_stance = [True, True, True, True]
-        self.v_filt = [0.0, 0.0, 0.0]
-        self.integral = [0.0, 0.0, 0.0]
-        self.command = np.zeros(3)
-        self.level = [0.0, 0.0]
+        self.in_stance = np.ones(4, dtype=bool)
+        self.v_filt = np.zeros(3)  # low-passed measured (vx, vy, yaw rate), trunk frame
+        self.integral = np.zeros(3)  # velocity-error integral
+        self.command = np.zeros(3)  # the rate-limited command
+        self.level = np.zeros(2)  # leveller's height-plane slopes
+
+    @property
+    def phase(self) -> float:
+        return float(self._clock[0])
+
+    @property
+    def standing(self) -> bool:
+        """True while all four feet stand (the gait clock is frozen)."""
+        return bool(self._clock[1])
+
+    @property
+    def idle_time(self) -> float:
+        return float(self._clock[2])
 
     def standing_joint_angles(self) -> np.ndarray:
         return leg_ik(self.nominal, self.hips, self.abd, self.knee, self.spec.thigh_length, self.spec.calf_length)
@@ -209,80 +242,12 @@ class GaitController:
     def update(self, phys: QuadrupedPhysics, target_cmd, dt: float) -> np.ndarray:
         """Advance the gait by ``dt`` towards the commanded (vx, vy, yaw rate) in the trunk
         frame, write joint targets into ``phys`` and return the rate-limited command."""
-        p = self.params
-        # clamp to the robot's limits, then rate-limit
-        cmd = [0.0, 0.0, 0.0]
-        idle = True
-        target = target_cmd.tolist() if isinstance(target_cmd, np.ndarray) else [float(c) for c in target_cmd]
-        for j in range(3):
-            want = min(max(target[j], self.cmd_lo[j]), self.cmd_hi[j])
-            step = self.cmd_rate[j] * dt
-            c = self.command[j] + min(max(want - self.command[j], -step), step)
-            cmd[j] = c
-            idle = idle and abs(c) < IDLE_SPEED
-        self.command = np.array(cmd)
-        R = phys.trunk_rotmat()
-        v_body = phys.trunk_velocity_world() @ R
-        meas = (float(v_body[0]), float(v_body[1]), float(phys.trunk_angular_velocity()[2]))
-        a = dt / (p.velocity_tau_s + dt)
-        vf, integ = self.v_filt, self.integral
-        for j in range(3):
-            vf[j] += a * (meas[j] - vf[j])
-            if self.standing:
-                integ[j] = 0.0
-            else:
-                integ[j] = min(max(integ[j] + p.velocity_ki * (cmd[j] - vf[j]) * dt, -p.velocity_i_max), p.velocity_i_max)
-        self.idle_time = self.idle_time + dt if idle else 0.0
-        vx, vy, wz = cmd[0] + integ[0], cmd[1] + integ[1], cmd[2] + integ[2]
-
-        if self.standing and not idle:
-            self.standing = False
-        duty = self.duty
-        if self.standing:
-            stance = [True, True, True, True]
-            ph = [0.0] * 4
-        else:
-            self.phase = (self.phase + dt / self.period) % 1.0
-            ph = [(self.phase + o) % 1.0 for o in self._offsets]
-            stance = [x < duty for x in ph]
-            prev = self.in_stance
-            touchdown = [s and not q for s, q in zip(stance, prev)]
-            if True in touchdown:
-                # stance starts from the actual touchdown point
-                feet = phys.foot_positions_trunk()
-                for i in range(4):
-                    if touchdown[i]:
-                        self.targets[i] = feet[i]
-                if self.idle_time > p.idle_stand_delay_s:
-                    # a swing just ended: freeze the clock with every foot on the ground
-                    self.standing = True
-                    stance = [True, True, True, True]
-            for i in range(4):
-                if prev[i] and not stance[i]:
-                    self.lift[i] = self.targets[i]
-        self.in_stance = stance
-
-        # per-leg foot targets, IK and load feed-forward: one compiled call (numba) for the legs
-        h = self.height
-        k_h = min(1.0, dt / p.height_tau_s)
-        half = 0.5 * duty * self.period
-        rx = p.raibert_gain * (vf[0] - cmd[0])
-        ry = p.raibert_gain * (vf[1] - cmd[1])
-        n_st = sum(stance)
-        load = self.weight / max(n_st, 1) if p.load_feedforward else 0.0
-        r20, r21, r22 = phys.trunk_rotmat()[2].tolist()
-        # integral leveller: the world up direction in the trunk frame is r2; its x, y parts
-        # are the trunk's pitch and roll from level
-        lim = math.tan(p.level_max_rad)
-        lv = self.level
-        lv[0] = min(max(lv[0] + p.level_gain * r20 * dt, -lim), lim)
-        lv[1] = min(max(lv[1] + p.level_gain * r21 * dt, -lim), lim)
         kp = self._kp if self._kp is not None else phys.actuator_kp()
-        ctrl, actuators = phys.joint_target_buffer()
-        _legs(tuple(stance), tuple(ph), self.targets, self.lift, self.nominal, self.hips, self.abd, self.knee, kp,
-              ctrl, actuators, vx, vy, wz, dt, k_h, h, lv[0], lv[1], half, rx, ry, duty, self.swing_height,
-              self.spec.thigh_length, self.spec.calf_length, r20, r21, r22, load)
-        return self.command
+        xmat, xpos, qvel, root, site_xpos, feet, ctrl, actuators = phys.controller_views()
+        _tick(np.asarray(target_cmd, dtype=float), float(dt), self._par, self._clock, self.command, self.v_filt,
+              self.integral, self.level, self.in_stance, self.targets, self.lift, self.nominal, self.hips, self.abd,
+              self.knee, kp, xmat, xpos, qvel, root, site_xpos, feet, ctrl, actuators)
+        return self.command.copy()
 
     @property
     def foot_targets(self) -> np.ndarray:
@@ -291,14 +256,96 @@ class GaitController:
 
 
 @njit(cache=True)
+def _tick(target, dt, par, clock, command, vf, integ, level, in_stance, tg, lift, nominal, hips, abd, knee, kp, xmat,
+          xpos, qvel, root, site_xpos, feet, ctrl, actuators):
+    """One control tick of :class:`GaitController` (see the module docstring for the recipe):
+    clamp and rate-limit the command, filter the measured trunk velocity, integrate the
+    velocity error, advance the gait clock (touchdown from the actual foot position; a long
+    idle freezes it with all feet down), level, then :func:`_legs`. The state arrays
+    (``clock``, ``command``, ``vf``, ``integ``, ``level``, ``in_stance``, ``tg``, ``lift``)
+    are updated in place; ``xmat``/``xpos``/``qvel``/``site_xpos`` are MjData's buffers
+    (trunk rotation and origin, free-joint velocity at ``root``, foot sites ``feet``)."""
+    # clamp to the robot's limits, then rate-limit
+    cmd = np.empty(3)
+    idle = True
+    for j in range(3):
+        want = min(max(target[j], par[P_LO + j]), par[P_HI + j])
+        step = par[P_RATE + j] * dt
+        c = command[j] + min(max(want - command[j], -step), step)
+        cmd[j] = c
+        idle = idle and abs(c) < IDLE_SPEED
+    command[:] = cmd
+    # measured velocity in the trunk frame: R^T v (R = world from trunk)
+    r00, r01, r10, r11, r20, r21, r22 = xmat[0], xmat[1], xmat[3], xmat[4], xmat[6], xmat[7], xmat[8]
+    v0, v1, v2 = qvel[root], qvel[root + 1], qvel[root + 2]
+    meas = (v0 * r00 + v1 * r10 + v2 * r20, v0 * r01 + v1 * r11 + v2 * r21, qvel[root + 5])
+    a = dt / (par[P_TAU] + dt)
+    standing = clock[1] != 0.0
+    i_max = par[P_IMAX]
+    for j in range(3):
+        vf[j] += a * (meas[j] - vf[j])
+        if standing:
+            integ[j] = 0.0
+        else:
+            integ[j] = min(max(integ[j] + par[P_KI] * (cmd[j] - vf[j]) * dt, -i_max), i_max)
+    clock[2] = clock[2] + dt if idle else 0.0
+    vx, vy, wz = cmd[0] + integ[0], cmd[1] + integ[1], cmd[2] + integ[2]
+
+    if standing and not idle:
+        standing = False
+    duty = par[P_DUTY]
+    stance = np.ones(4, dtype=np.bool_)
+    ph = np.zeros(4)
+    if not standing:
+        clock[0] = (clock[0] + dt / par[P_PERIOD]) % 1.0
+        touchdown = False
+        for i in range(4):
+            ph[i] = (clock[0] + par[P_OFFSETS + i]) % 1.0
+            stance[i] = ph[i] < duty
+            touchdown = touchdown or (stance[i] and not in_stance[i])
+        if touchdown:
+            # stance starts from the actual touchdown point (foot site in the trunk frame)
+            for i in range(4):
+                if stance[i] and not in_stance[i]:
+                    f = feet[i]
+                    d0, d1, d2 = site_xpos[f, 0] - xpos[0], site_xpos[f, 1] - xpos[1], site_xpos[f, 2] - xpos[2]
+                    for j in range(3):
+                        tg[i, j] = d0 * xmat[j] + d1 * xmat[3 + j] + d2 * xmat[6 + j]
+            if clock[2] > par[P_IDLE_DELAY]:
+                # a swing just ended: freeze the clock with every foot on the ground
+                standing = True
+                stance[:] = True
+        for i in range(4):
+            if in_stance[i] and not stance[i]:
+                lift[i] = tg[i]
+    in_stance[:] = stance
+    clock[1] = 1.0 if standing else 0.0
+
+    k_h = min(1.0, dt / par[P_HEIGHT_TAU])
+    half = 0.5 * duty * par[P_PERIOD]
+    rx = par[P_RAIBERT] * (vf[0] - cmd[0])
+    ry = par[P_RAIBERT] * (vf[1] - cmd[1])
+    n_st = 0
+    for i in range(4):
+        n_st += stance[i]
+    load = par[P_WEIGHT] / max(n_st, 1) if par[P_LOAD_FF] != 0.0 else 0.0
+    # integral leveller: the world up direction in the trunk frame is r2; its x, y parts are
+    # the trunk's pitch and roll from level
+    lim = par[P_LEVEL_LIM]
+    level[0] = min(max(level[0] + par[P_LEVEL_GAIN] * r20 * dt, -lim), lim)
+    level[1] = min(max(level[1] + par[P_LEVEL_GAIN] * r21 * dt, -lim), lim)
+    _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, par[P_HEIGHT],
+          level[0], level[1], half, rx, ry, duty, par[P_SWING], par[P_L1], par[P_L2], r20, r21, r22, load)
+
+
+@njit(cache=True)
 def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, h, lv0, lv1, half,
           rx, ry, duty, swing_height, l1, l2, r20, r21, r22, load):
-    """The per-leg part of :meth:`GaitController.update`: move each foot target (stance feet
+    """The per-leg part of :func:`_tick`: move each foot target (stance feet
     at ``-(v + omega x r)``, lowered onto the levelled height plane; swing feet along a smooth
     step towards the Raibert foothold), solve its IK, offset stance legs by the load
     deflection (``load`` > 0) and write the 12 joint targets into ``ctrl[actuators]``.
-    ``tg`` and ``lift`` (4, 3) are updated in place. Compiled when numba is installed (a
-    tenth of the interpreted cost at 200 calls per simulated second)."""
+    ``tg`` (4, 3) is updated in place."""
     for i in range(4):
         x, y, z = tg[i, 0], tg[i, 1], tg[i, 2]
         if stance[i]:

@@ -351,10 +351,11 @@ class QuadrupedPhysics:
     def set_joint_targets(self, q: np.ndarray) -> None:
         self._ctrl[self.actuator_ids] = np.ravel(q)
 
-    def joint_target_buffer(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(ctrl, actuator_ids)``: MjData's control vector and where the 12 leg targets go,
-        for a compiled controller that writes them in place."""
-        return self._ctrl, self.actuator_ids
+    def controller_views(self) -> tuple:
+        """MjData's buffers for a compiled controller: ``(trunk xmat (9,), trunk xpos (3,), qvel,
+        free-joint velocity address, site_xpos, foot site ids, ctrl, leg actuator ids)``."""
+        return (self._trunk_xmat, self._trunk_xpos, self._qvel, self.root_qvel, self._site_xpos, self.foot_sites,
+                self._ctrl, self.actuator_ids)
 
     def actuator_kp(self) -> np.ndarray:
         """(4, 3) position gains of the leg actuators, N m/rad."""
