@@ -90,14 +90,14 @@ _CHILD = r"""
 import json, sys
 import numpy as np
 from xionet_sim._numba import HAVE_NUMBA
-from xionet_sim.filter import kernels, synthetic
+from xionet_sim.filter import synthetic
 from xionet_sim.filter.runner import GroundTruthSource, InitialState, run_filter
 from xionet_sim.sim.quadruped import simulate_sequence
 seq = simulate_sequence("go2", 2.0, 4, "mems", {"terrain": "flat", "gait": "trot"})
 tr = synthetic.random_walk(5.0, seed=1)
 res = run_filter(tr.t, tr.gyro, tr.accel, GroundTruthSource(tr.p, 0.02, seed=0, q=tr.q), None,
                  InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v))
-json.dump({"numba": HAVE_NUMBA or kernels.HAVE_NUMBA, "gt_p": seq.gt_p.tolist(), "device_q": seq.device_q.tolist(),
+json.dump({"numba": HAVE_NUMBA, "gt_p": seq.gt_p.tolist(), "device_q": seq.device_q.tolist(),
            "filter_p": res.p.tolist()}, sys.stdout)
 """
 

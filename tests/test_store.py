@@ -50,17 +50,15 @@ def test_bad_store_errors(tmp_path):
         read_sequence(tmp_path / "junk.h5")
 
 
-def test_written_files_and_folders_get_the_usual_permissions(tmp_path):
+def test_written_files_and_folders_get_the_usual_permissions(tmp_path, monkeypatch):
     """Temporary names are created 0600/0700; what is renamed into place must not stay that way."""
+    from xionet_sim.data import store as store_mod
     from xionet_sim.data.formats import ronin
 
-    old = os.umask(0o022)
-    try:
-        store = DatasetStore(tmp_path / "ds", create=True)
-        store.add(make_sequence(name="a"), "train")
-        ronin.write([make_sequence(name="b")], tmp_path / "ronin_b")
-    finally:
-        os.umask(old)
+    monkeypatch.setattr(store_mod, "_UMASK", 0o022)  # the umask the package read at import
+    store = DatasetStore(tmp_path / "ds", create=True)
+    store.add(make_sequence(name="a"), "train")
+    ronin.write([make_sequence(name="b")], tmp_path / "ronin_b")
     for path in (tmp_path / "ds" / "manifest.json", tmp_path / "ds" / "sequences" / "a.h5"):
         assert path.stat().st_mode & 0o777 == 0o644, path
     assert (tmp_path / "ronin_b").stat().st_mode & 0o777 == 0o755

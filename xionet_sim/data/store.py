@@ -34,13 +34,15 @@ SEQUENCE_DIR = "sequences"
 SPLITS = ("train", "val", "test")
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)  # the process umask, read once at import: setting it again per call would race other threads
+
+
 def usual_mode(path: str | os.PathLike) -> None:
     """Give ``path`` the permissions a plain ``open``/``mkdir`` would have (0666 / 0777 less
     the umask): ``tempfile`` creates its files 0600 and folders 0700, which, renamed into
     place, would hide a dataset from everyone but its writer."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, (0o777 if os.path.isdir(path) else 0o666) & ~umask)
+    os.chmod(path, (0o777 if os.path.isdir(path) else 0o666) & ~_UMASK)
 
 
 @contextlib.contextmanager

@@ -501,17 +501,7 @@ class CloningEkf:
         except (TypeError, ValueError):
             return self._invalid("displacement or covariance is not numeric")
         if self.use_kernels and z.shape == (3,) and cov.shape == (3, 3):
-            row = self._log_row
-            row[0, kernels.LOG_Z:kernels.LOG_Z + 3], row[0, kernels.LOG_COV:kernels.LOG_COV + 9] = z, cov.reshape(-1)
-            gate = self._gate()
-            code, m2 = self.update_row(i, j, row, 0)
-            if code in (kernels.STATUS_ACCEPTED, kernels.STATUS_GATED):
-                r = row[0, kernels.LOG_R:kernels.LOG_R + 3].copy()
-                S = row[0, kernels.LOG_S:kernels.LOG_S + 9].reshape(3, 3).copy()
-                if code == kernels.STATUS_ACCEPTED:
-                    return UpdateOutcome(ACCEPTED, r, S, m2)
-                return UpdateOutcome(GATED, r, S, m2, f"r^T S^-1 r = {m2:.3g} > {gate:.3g}")
-            return UpdateOutcome(INVALID, reason=INVALID_REASONS[code])
+            return self._update_kernel(i, j, z, cov)
         if z.shape != (3,) or cov.shape != (3, 3) or not (np.all(np.isfinite(z)) and np.all(np.isfinite(cov))):
             return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_INPUT])
         cov = 0.5 * (cov + cov.T)
@@ -545,12 +535,9 @@ class CloningEkf:
         self._inject(dx)
         return self._accepted(r, S, m2)
 
-    def update_row(self, i: int, j: int, log: np.ndarray, row: int) -> tuple[int, float]:
-        """:meth:`update` through the compiled kernel on row ``row`` of an update-log array
-        ``log (M, kernels.LOG_WIDTH)``: the displacement and covariance are read from its
-        ``LOG_Z``/``LOG_COV`` columns (finite or not), the innovation and S written into its
-        ``LOG_R``/``LOG_S`` columns (unspecified for an invalid status). Counts the outcome in
-        ``stats``; returns ``(kernels.STATUS_*, r^T S^-1 r)``."""
+    def _update_kernel(self, i: int, j: int, z: np.ndarray, cov: np.ndarray) -> UpdateOutcome:
+        """:meth:`update` after its shape checks, through the compiled kernel (on a one-row
+        update log, the layout the runner's loop logs into)."""
         ce, ns = self._clone_every, self._n_slots
         si, sj = (i // ce) % ns, (j // ce) % ns
         held = self.clone_index
@@ -558,12 +545,17 @@ class CloningEkf:
             raise FilterError(f"update: no clone held for samples {i} and {j} (held: {sorted(held)})")
         c = self.config
         gate = self._gate()
+        row = self._log_row[0]
+        row[kernels.LOG_Z:kernels.LOG_Z + 3], row[kernels.LOG_COV:kernels.LOG_COV + 9] = z, cov.reshape(-1)
         code, m2 = kernels.update_row(self.P, si, sj, bool(c.first_estimates), float(c.meas_cov_scale),
                                       kernels.NO_GATE if gate is None else float(gate), self.R, self.v, self.p,
                                       self.b_g, self.b_a, self.clone_R, self.clone_p, self.clone_R_fe, self.clone_p_fe,
-                                      log, row)
-        self._count(code)
-        return code, m2
+                                      self._log_row, 0)
+        if code not in (kernels.STATUS_ACCEPTED, kernels.STATUS_GATED):
+            return self._invalid(INVALID_REASONS[code])
+        r = row[kernels.LOG_R:kernels.LOG_R + 3].copy()
+        S = row[kernels.LOG_S:kernels.LOG_S + 9].reshape(3, 3).copy()
+        return self._accepted(r, S, m2) if code == kernels.STATUS_ACCEPTED else self._gated(r, S, m2, gate)
 
     def _gate(self) -> float | None:
         """The chi-square gate for the next update: none after too many gated in a row."""
@@ -572,31 +564,21 @@ class CloningEkf:
             return None
         return self.config.gate_chi2
 
-    def _count(self, code: int) -> None:
-        """Count an update's outcome (a ``kernels.STATUS_*`` code) in ``stats`` and in the run
-        of consecutive gated updates."""
-        if code == kernels.STATUS_ACCEPTED:
-            self.stats.accepted += 1
-            limit = self.config.max_gated_in_a_row
-            if limit and self._gated_run >= limit:
-                self.stats.forced += 1
-            self._gated_run = 0
-        elif code == kernels.STATUS_GATED:
-            self.stats.rejected_gating += 1
-            self._gated_run += 1
-        else:
-            self.stats.rejected_invalid += 1
-
     def _gated(self, r, S, m2: float, gate: float) -> UpdateOutcome:
-        self._count(kernels.STATUS_GATED)
+        self.stats.rejected_gating += 1
+        self._gated_run += 1
         return UpdateOutcome(GATED, r, S, m2, f"r^T S^-1 r = {m2:.3g} > {gate:.3g}")
 
     def _accepted(self, r, S, m2: float) -> UpdateOutcome:
-        self._count(kernels.STATUS_ACCEPTED)
+        self.stats.accepted += 1
+        limit = self.config.max_gated_in_a_row
+        if limit and self._gated_run >= limit:
+            self.stats.forced += 1
+        self._gated_run = 0
         return UpdateOutcome(ACCEPTED, r, S, m2)
 
     def _invalid(self, reason: str) -> UpdateOutcome:
-        self._count(kernels.STATUS_INVALID_INPUT)
+        self.stats.rejected_invalid += 1
         return UpdateOutcome(INVALID, reason=reason)
 
     def _inject(self, dx: np.ndarray) -> None:

@@ -366,6 +366,16 @@ def _displacement(R_i, p_i, p_j, h, H):
     H[2, 5], H[2, 8] = -1.0, 1.0
 
 
+@njit(cache=True, inline="always")
+def _pd3_det(M):
+    """``det M`` of a symmetric 3 x 3 ``M`` if it is positive definite (Sylvester: every leading
+    minor > 0) and finite, else -1 (``ekf._is_pd3`` on the numpy path)."""
+    a, b, c = M[0, 0], M[0, 1], M[0, 2]
+    d, e, f = M[1, 1], M[1, 2], M[2, 2]
+    m3 = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
+    return m3 if (a > 0.0 and a * d - b * b > 0.0 and m3 > 0.0 and np.isfinite(m3)) else -1.0
+
+
 @njit(cache=True)
 def update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe, clone_p_fe, log, row):
     """One displacement update between the clones in slots ``si`` and ``sj`` (``CloningEkf.update``
@@ -387,11 +397,7 @@ def update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p,
             if not np.isfinite(cov_in[r, s]):
                 return STATUS_INVALID_INPUT, np.nan
     cov = 0.5 * (cov_in + cov_in.T)
-    a, b, c = cov[0, 0], cov[0, 1], cov[0, 2]
-    d, e, f = cov[1, 1], cov[1, 2], cov[2, 2]
-    m2_ = a * d - b * b
-    m3 = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
-    if not (a > 0.0 and m2_ > 0.0 and m3 > 0.0 and np.isfinite(m3)):
+    if _pd3_det(cov) <= 0.0:
         return STATUS_INVALID_COV, np.nan
     h = np.empty(3)
     H = np.empty((3, 9))
@@ -428,12 +434,11 @@ def update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p,
     S[:, :] = out_S
     for r in range(3):
         out_r[r] = z[r] - h[r]
+    m3 = _pd3_det(S)
+    if m3 <= 0.0:
+        return STATUS_INVALID_S, np.nan
     a, b, c = S[0, 0], S[0, 1], S[0, 2]
     d, e, f = S[1, 1], S[1, 2], S[2, 2]
-    m2_ = a * d - b * b
-    m3 = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
-    if not (a > 0.0 and m2_ > 0.0 and m3 > 0.0 and np.isfinite(m3)):
-        return STATUS_INVALID_S, np.nan
     # 3 x 3 inverse by cofactors (S is symmetric positive definite here)
     Sinv = np.empty((3, 3))
     Sinv[0, 0], Sinv[0, 1], Sinv[0, 2] = d * f - e * e, c * e - b * f, b * e - c * d
@@ -482,7 +487,7 @@ def fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_
          clone_p_fe, log, codes, row, R_all, v_all, p_all, bg_all, ba_all, at, var_index, var_rows, var_row):
     """The runner's update: :func:`update_row` on log row ``row`` with the gate of
     ``CloningEkf._gate`` (``gate_chi2``, or none after ``max_gated`` gated in a row), its outcome
-    counted in ``counters`` as ``CloningEkf._count`` does, its status written into
+    counted in ``counters`` as ``CloningEkf._accepted/_gated/_invalid`` count it, its status written into
     ``codes[row]`` (``r^T S^-1 r`` kept for accepted and gated ones, innovation and S set to NaN
     for invalid ones, as the numpy path logs them) and, if accepted, the state stored into
     result row ``at`` and the covariance diagonal entries into ``var_rows[var_row]``. Returns

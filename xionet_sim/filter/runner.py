@@ -21,7 +21,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .. import frames
-from ..data.windows import network_frame
+from ..data.windows import heading_frame, network_frame
 from ..errors import FilterError
 from . import kernels
 from .ekf import (
@@ -284,8 +284,10 @@ def _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all
             ekf.clone(b)
             if source is not None and b % upd == 0 and b >= win:
                 i = b - win
-                x, R_yaw = network_frame(gyro[k0 + i:k0 + b], accel[k0 + i:k0 + b], R_all[i:b])
-                x = x if uses_window else None
+                if uses_window:
+                    x, R_yaw = network_frame(gyro[k0 + i:k0 + b], accel[k0 + i:k0 + b], R_all[i:b])
+                else:
+                    x, R_yaw = None, heading_frame(R_all[i])
                 out = _measure(source, uses_frame, x, R_yaw, k0 + i, k0 + b)
                 if out is None:
                     ekf.stats.skipped += 1
@@ -306,7 +308,7 @@ def _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_a
     the previous block (its measurement read from, its innovation written into the log's row),
     propagation, result rows, clone, variances and, before a measurement, the network window
     (``kernels.network_window`` reproduces ``network_frame``; a test compares them). The
-    runner's clones are held by construction, so the slot check of :meth:`CloningEkf.update_row`
+    runner's clones are held by construction, so the slot check of :meth:`CloningEkf.update`
     is not repeated here."""
     c = ekf.config
     step, upd, win, n_clones = c.clone_every, c.update_every, c.window, c.n_clones
@@ -461,10 +463,14 @@ class GroundTruthSource:
         table = self._tables.get(w)
         if table is None:
             d = self.p[w:] - self.p[:-w]
-            c, s = self._cos[:len(d)], self._sin[:len(d)]
-            table = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
+            table = self._in_true_frame(slice(0, len(d)), d)
             self._tables[w] = table
         return table
+
+    def _in_true_frame(self, i, d: np.ndarray) -> np.ndarray:
+        """World displacements ``d`` (..., 3) in the heading frame of the true attitude at ``i``."""
+        c, s = self._cos[i], self._sin[i]
+        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2]], axis=-1)
 
     def measure(self, x, i: int, j: int, R_yaw=None):
         if self._next == len(self._noise):
@@ -474,9 +480,7 @@ class GroundTruthSource:
         if self.frame == "true" and 0 <= i < j:
             disp = self._true_displacements(j - i)[i]
         elif self.frame == "true":  # not a forward span: the same arithmetic, once
-            d = self.p[j] - self.p[i]
-            c, s = self._cos[i], self._sin[i]
-            disp = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
+            disp = self._in_true_frame(i, self.p[j] - self.p[i])
         else:
             disp = R_yaw.T @ (self.p[j] - self.p[i])
         return disp + noise, self.cov.copy()

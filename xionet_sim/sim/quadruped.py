@@ -174,32 +174,30 @@ class GaitController:
         self.params = p = params or ControllerParams()
         if p.gait not in GAITS:
             raise ConfigError(f"field 'gait': unknown gait '{p.gait}', expected one of {sorted(GAITS)}")
-        offsets, self.duty = GAITS[p.gait]
+        offsets, duty = GAITS[p.gait]
         self.offsets = np.array(offsets)
         g = spec.gait
         default_period = {"trot": g.trot_period_s, "walk": g.walk_period_s}[p.gait]
         self.period = p.period_s or default_period
-        self.swing_height = p.swing_height_m or g.swing_height_m
         self.height = spec.standing_height + p.height_offset_m
         self.hips = np.array([leg.hip for leg in spec.legs])
         self.abd = np.array([leg.abduction_offset for leg in spec.legs])
         self.knee = np.array([leg.knee_sign for leg in spec.legs], dtype=float)
         self.nominal = self.hips + np.stack([np.zeros(4), self.abd, np.full(4, -self.height)], axis=1)
-        self.weight = spec.mass * 9.81
+        # everything else the tick needs, in one array (read-only after construction)
         scale = WALK_SPEED_SCALE if p.gait == "walk" else 1.0
-        self.cmd_lo = (g.min_vx * scale, -g.max_vy * scale, -g.max_yaw_rate * scale)
-        self.cmd_hi = (g.max_vx * scale, g.max_vy * scale, g.max_yaw_rate * scale)
-        self.cmd_rate = (g.max_accel, g.max_accel, g.max_yaw_accel)
         par = np.zeros(P_SIZE)
-        par[P_LO:P_LO + 3], par[P_HI:P_HI + 3], par[P_RATE:P_RATE + 3] = self.cmd_lo, self.cmd_hi, self.cmd_rate
+        par[P_LO:P_LO + 3] = (g.min_vx * scale, -g.max_vy * scale, -g.max_yaw_rate * scale)
+        par[P_HI:P_HI + 3] = (g.max_vx * scale, g.max_vy * scale, g.max_yaw_rate * scale)
+        par[P_RATE:P_RATE + 3] = (g.max_accel, g.max_accel, g.max_yaw_accel)
         par[P_OFFSETS:P_OFFSETS + 4] = self.offsets
         for index, value in ((P_TAU, p.velocity_tau_s), (P_KI, p.velocity_ki), (P_IMAX, p.velocity_i_max),
                              (P_IDLE_DELAY, p.idle_stand_delay_s), (P_HEIGHT_TAU, p.height_tau_s),
                              (P_RAIBERT, p.raibert_gain), (P_LEVEL_GAIN, p.level_gain),
                              (P_LEVEL_LIM, math.tan(p.level_max_rad)), (P_LOAD_FF, float(p.load_feedforward)),
-                             (P_WEIGHT, self.weight), (P_DUTY, self.duty), (P_PERIOD, self.period),
-                             (P_SWING, self.swing_height), (P_HEIGHT, self.height), (P_L1, spec.thigh_length),
-                             (P_L2, spec.calf_length)):
+                             (P_WEIGHT, spec.mass * 9.81), (P_DUTY, duty), (P_PERIOD, self.period),
+                             (P_SWING, p.swing_height_m or g.swing_height_m), (P_HEIGHT, self.height),
+                             (P_L1, spec.thigh_length), (P_L2, spec.calf_length)):
             par[index] = value
         self._par = par
         self.reset()
@@ -365,6 +363,9 @@ def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, v
         tg[i, 0], tg[i, 1], tg[i, 2] = x, y, z
         q1, q2, q3 = _leg_ik_scalar(x - hips[i, 0], y - hips[i, 1], z - hips[i, 2], abd[i], knee[i], l1, l2)
         if stance[i] and load != 0.0:
+            # load feed-forward: offset the targets by the servo deflection tau / kp under the
+            # joint torques tau = -J_z^T F that balance a vertical ground reaction F = load
+            # (J_z: d(foot world z)/dq)
             j1, j2, j3 = _vertical_jacobian(q1, q2, q3, abd[i], l1, l2, r20, r21, r22)
             q1, q2, q3 = q1 - j1 * load / kp[i, 0], q2 - j2 * load / kp[i, 1], q3 - j3 * load / kp[i, 2]
         ctrl[actuators[3 * i]] = q1
