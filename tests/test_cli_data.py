@@ -11,8 +11,8 @@ from helpers import make_sequence
 from test_formats_go2csv import write_raw as write_go2
 
 from xionet_sim.cli import main
-from xionet_sim.commands.data import auto_split
 from xionet_sim.data import formats
+from xionet_sim.data.convert import HashSplit
 from xionet_sim.data.formats import tlio
 from xionet_sim.data.sequence import validate
 from xionet_sim.data.store import DatasetStore
@@ -25,35 +25,38 @@ def _one_line_error(capsys) -> str:
     return err
 
 
-def test_info_lists_the_four_tyrex_recordings(tyrex_root, capsys):
+def test_info_lists_the_eight_tyrex_recordings_and_sets_the_calibration_folder_aside(tyrex_root, capsys):
     assert main(["data", "info", str(tyrex_root), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["kind"] == "tyrex dataset" and out["totals"]["sequences"] == 4
+    assert out["kind"] == "tyrex dataset" and out["totals"]["sequences"] == 8
+    assert [(os.path.basename(s["path"]), s["kind"]) for s in out["skipped"]] == [("calib_gyr_Nexus5_d1", "not a recording")]
     for row in out["sequences"]:
         assert row["rate_hz"] == pytest.approx(200.0 if "Nexus5" in row["name"] else 100.0, rel=0.03)
         assert 115 < row["duration_s"] < 135 and row["ground_truth"]
     assert main(["data", "info", str(tyrex_root)]) == 0
     table = capsys.readouterr().out
-    assert "Thibaud_iPhone5_NoDist_Swinging" in table and "total: 4 sequence(s)" in table
+    assert "Thibaud_iPhone5_NoDist_Swinging" in table and "total: 8 sequence(s)" in table
+    assert "skipped (not a recording)" in table and "calib_gyr_Nexus5_d1" in table
 
 
 def test_convert_tyrex_writes_a_valid_store_and_resumes(tyrex_root, tmp_path, capsys):
     dst = tmp_path / "tyrex_store"
     assert main(["data", "convert", "--from", "tyrex", str(tyrex_root), str(dst)]) == 0
     store = DatasetStore(dst)
-    assert len(store) == 4
+    assert len(store) == 8
     assert store.info["source_format"] == "tyrex" and store.info["conversion"]["rate_hz"] == 200.0
     for seq in store:
         validate(seq)
         assert seq.rate_hz == pytest.approx(200.0)
         assert seq.meta["native_rate_hz"] in (pytest.approx(198.6, abs=1), pytest.approx(101.0, abs=1))
-        assert store.entries[seq.name].split == auto_split(seq.name, 0)
+        assert store.entries[seq.name].split == HashSplit(seed=0)(seq.name)
     capsys.readouterr()
     assert main(["data", "convert", "--from", "tyrex", str(tyrex_root), str(dst)]) == 0
-    assert "skipped 4" in capsys.readouterr().out
+    assert "skipped 8" in capsys.readouterr().out
     assert main(["data", "info", str(dst), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["kind"] == "native store" and {r["carrying_mode"] for r in out["sequences"]} == {"texting", "front_pocket", "swinging", "back_pocket"}
+    assert out["kind"] == "native store" and {r["carrying_mode"] for r in out["sequences"]} == {
+        "texting", "front_pocket", "swinging", "back_pocket", "ar", "running_hand", "phoning", "running_pocket"}
 
 
 def test_convert_go2_resamples_and_info_reads_a_sequence_file(tmp_path, capsys):
@@ -74,7 +77,7 @@ def test_convert_go2_resamples_and_info_reads_a_sequence_file(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["sequences"][0]["name"] == "a"
 
 
-def test_failed_first_convert_leaves_no_destination(tmp_path, capsys):
+def _raw_with_one_bad_recording(tmp_path):
     write_go2(tmp_path / "raw", name="a")
     bad = write_go2(tmp_path / "raw", name="b")
     lines = (bad / "imu.csv").read_text().splitlines()
@@ -82,12 +85,31 @@ def test_failed_first_convert_leaves_no_destination(tmp_path, capsys):
     cells[4] = "nan"
     lines[40] = ",".join(cells)
     (bad / "imu.csv").write_text("\n".join(lines) + "\n")
+    return tmp_path / "raw"
+
+
+def test_strict_convert_with_a_bad_recording_leaves_no_destination(tmp_path, capsys):
+    raw = _raw_with_one_bad_recording(tmp_path)
     dst = tmp_path / "store"
-    assert main(["data", "convert", "--from", "go2csv", str(tmp_path / "raw"), str(dst)]) == 2
+    assert main(["data", "convert", "--strict", "--from", "go2csv", str(raw), str(dst)]) == 2
     err = _one_line_error(capsys)
     assert "imu.csv" in err and "'accel'" in err
     assert not dst.exists()
     assert [p.name for p in tmp_path.iterdir()] == ["raw"]  # no temporary folder left either
+
+
+def test_default_convert_reports_a_bad_recording_and_converts_the_rest(tmp_path, capsys):
+    raw = _raw_with_one_bad_recording(tmp_path)
+    dst = tmp_path / "store"
+    assert main(["data", "convert", "--from", "go2csv", str(raw), str(dst)]) == 0
+    out = capsys.readouterr().out
+    assert "skipped (failed)" in out and "b/imu.csv" in out and "'accel'" in out and "1 failed" in out
+    assert [s.name for s in DatasetStore(dst)] == ["a"]
+    assert main(["data", "info", str(raw), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in info["sequences"]] == ["a"] and info["skipped"][0]["kind"] == "failed"
+    assert main(["data", "info", "--strict", str(raw)]) == 2
+    assert "b/imu.csv" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -112,11 +134,11 @@ def test_info_on_unknown_layout_is_a_clear_error(tmp_path, capsys):
 
 def test_auto_split_is_deterministic_and_seeded():
     names = [f"seq_{i:03d}" for i in range(300)]
-    splits = [auto_split(n, 0) for n in names]
-    assert splits == [auto_split(n, 0) for n in names]
+    splits = [HashSplit(seed=0)(n) for n in names]
+    assert splits == [HashSplit(seed=0)(n) for n in names]
     share = {s: splits.count(s) / len(splits) for s in ("train", "val", "test")}
     assert 0.6 < share["train"] < 0.8 and 0.08 < share["val"] < 0.22 and 0.08 < share["test"] < 0.22
-    assert [auto_split(n, 1) for n in names] != splits
+    assert [HashSplit(seed=1)(n) for n in names] != splits
 
 
 def test_tlio_declared_splits_win_under_auto_and_export_round_trips(tmp_path, capsys):

@@ -318,7 +318,7 @@ def test_real_tyrex_windows_integrate_to_their_targets(tmp_path, tyrex_root):
         seqs[seq.name] = resample(seq, 200.0)
         st.add(seqs[seq.name], "train")
     ds = WindowDataset(st, "train", WindowSpec(stride=100))
-    assert len(ds.sequence_names) == 4 and ds.platforms == ("pedestrian",)
+    assert len(ds.sequence_names) == len(tyrex.sequences(tyrex_root)) and ds.platforms == ("pedestrian",)
     dt, g = 1.0 / 200.0, np.array([[0.0], [0.0], [frames.GRAVITY]])
     dv_imu, dv_gt, y_imu, y_gt = [], [], [], []
     for s, name in enumerate(ds.sequence_names):
@@ -330,6 +330,9 @@ def test_real_tyrex_windows_integrate_to_their_targets(tmp_path, tyrex_root):
             i = item["start"]
             if not (np.isfinite(v[i]).all() and np.isfinite(v[i + WINDOW]).all()):
                 continue
+            full_scale = (seq.meta.get("accel_range_g") or np.inf) * 9.80665
+            if np.abs(seq.accel[i : i + WINDOW]).max() >= 0.98 * full_scale:
+                continue  # a clipped accelerometer (Nexus 5 running in hand) cannot integrate
             lin = item["x"].numpy()[3:].astype(float) - g  # network-frame acceleration
             R_yaw = heading_frame(R_ws[i])
             dv_imu.append(lin.sum(axis=1) * dt)

@@ -12,8 +12,8 @@ from scipy.signal import butter, filtfilt, savgol_filter
 from scipy.spatial.transform import Rotation
 
 from xionet_sim import frames
-from xionet_sim.data.formats import detect_format, tyrex
-from xionet_sim.data.sequence import interp_quaternions
+from xionet_sim.data.formats import NOT_A_RECORDING, detect_format, tyrex
+from xionet_sim.data.sequence import estimate_gravity, interp_quaternions
 from xionet_sim.errors import DataFormatError
 
 MOCAP_RATE = 60.0
@@ -64,11 +64,23 @@ def reader_checks(seq) -> dict:
 
 # ---- real recordings ---------------------------------------------------------------------
 
+SHARED_MODES = {
+    "Thibaud_Nexus5_NoDist_Texting": "texting", "Thibaud_Nexus5_NoDist_FrontPocket": "front_pocket",
+    "Thibaud_iPhone5_NoDist_Swinging": "swinging", "Thibaud_iPhone5_NoDist_BackPocket": "back_pocket",
+    "Thibaud_Nexus5_NoDist_AR": "ar", "Thibaud_Nexus5_NoDist_RunningHand": "running_hand",
+    "Thibaud_iPhone5_NoDist_Phoning": "phoning", "Thibaud_iPhone5_NoDist_RunningPocket": "running_pocket",
+}
+"""The shared folder's README table: eight recordings, one per carrying mode."""
+
+
 def test_real_recordings_layout(tyrex_root):
+    found = tyrex.survey(tyrex_root)
+    assert [Path(s.path).name for s in found.skipped] == ["calib_gyr_Nexus5_d1"]
+    assert found.skipped[0].kind == NOT_A_RECORDING
     seqs = tyrex.read(tyrex_root)
     assert detect_format(tyrex_root) == "tyrex"
     by = {s.name: s for s in seqs}
-    assert len(by) == 4
+    assert {n: s.meta["carrying_mode"] for n, s in by.items()} == SHARED_MODES
     for s in seqs:
         android = "Nexus5" in s.name
         assert s.rate_hz == pytest.approx(200.0 if android else 100.0, rel=0.03)
@@ -76,8 +88,11 @@ def test_real_recordings_layout(tyrex_root):
         assert s.platform == "pedestrian"
         assert s.has_ground_truth and 0.9 < s.valid.mean() <= 1.0
         assert s.meta["gaps"] == []
-        # at rest-ish average the specific force is ~g in m/s^2 (iOS converted from -g)
-        assert 9.0 < np.median(np.linalg.norm(s.accel, axis=1)) < 12.5
+        # gravity where the phone is still is ~g in m/s^2 (iOS converted from -g); running lifts
+        # the mean |accel| well above it, never below
+        g = estimate_gravity(s.t, s.accel, s.gyro)
+        assert 9.3 < g.value < 10.2 if g.source == "quasi-static" else 9.5 < g.value < 30.0
+        assert np.linalg.norm(s.accel, axis=1).mean() > 0.97 * 9.81
         assert np.allclose(np.linalg.norm(s.device_q, axis=1), 1.0, atol=1e-9)
     assert by["Thibaud_Nexus5_NoDist_FrontPocket"].meta["carrying_mode"] == "front_pocket"
     assert by["Thibaud_iPhone5_NoDist_Swinging"].meta["carrying_mode"] == "swinging"
@@ -91,7 +106,9 @@ def test_real_recordings_pass_readme_checks(tyrex_root, capsys):
         with capsys.disabled():
             print(f"\n{seq.name}: " + ", ".join(f"{k}={v:.3f}" for k, v in r.items()))
         assert 0.85 <= r["accel_corr"] <= 0.99
-        assert r["gyro_corr"] >= 0.9
+        # running: ~3 rad/s of fast swing differentiated from 60 Hz mocap rotations blurs the
+        # reference rate (0.89 on both running recordings); means still agree to 1 %
+        assert r["gyro_corr"] >= (0.85 if seq.meta["carrying_mode"].startswith("running") else 0.9)
         assert r["gyro_mean_phone"] == pytest.approx(r["gyro_mean_mocap"], rel=0.05)
         assert r["axes_angle_deg"] < 8.0
 
@@ -132,19 +149,23 @@ def write_android(root: Path, name="Alice_Nexus5_NoDist_RunningHand", n=600, rat
     (d / "record.properties").write_text("[Device]\nManufacturer = LGE\nModel = Nexus 5\n")
     (d / "timeAlignment.txt").write_text(f"{offset:.7e}\n")
     if mocap:
-        k = int((t[-1] + offset + 1) * MOCAP_RATE)
-        tm = np.arange(k) / MOCAP_RATE
-        yaw_m = 0.3 * (tm - offset)
-        R = frames.yaw_rotation(yaw_m)
-        P = np.vstack([1000 * np.cos(tm), 1000 * np.sin(tm), 1200 * np.ones(k)])
-        P[:, 100:110] = np.nan
-        Rf = R.transpose(0, 2, 1).reshape(k, 9).T  # column-major per frame
-        Rf[:, 100:110] = np.nan
-        (root / "datasets" / "qualisys").mkdir(exist_ok=True)
-        scipy.io.savemat(root / "datasets" / "qualisys" / f"{name}.mat",
-                         {name: {"FrameRate": MOCAP_RATE, "Frames": float(k),
-                                 "RigidBodies": {"Name": "phone", "Positions": P, "Rotations": Rf}}})
+        write_mocap(root, name, t[-1], offset)
     return d
+
+
+def write_mocap(root: Path, name: str, t_end: float, offset: float, file_stem: str | None = None):
+    """Qualisys .mat: a circle of radius 1 m, yaw 0.3 (t - offset), ten lost frames."""
+    k = int((t_end + offset + 1) * MOCAP_RATE)
+    tm = np.arange(k) / MOCAP_RATE
+    R = frames.yaw_rotation(0.3 * (tm - offset))
+    P = np.vstack([1000 * np.cos(tm), 1000 * np.sin(tm), 1200 * np.ones(k)])
+    P[:, 100:110] = np.nan
+    Rf = R.transpose(0, 2, 1).reshape(k, 9).T  # column-major per frame
+    Rf[:, 100:110] = np.nan
+    (root / "datasets" / "qualisys").mkdir(parents=True, exist_ok=True)
+    scipy.io.savemat(root / "datasets" / "qualisys" / f"{file_stem or name}.mat",
+                     {file_stem or name: {"FrameRate": MOCAP_RATE, "Frames": float(k),
+                                          "RigidBodies": {"Name": "phone", "Positions": P, "Rotations": Rf}}})
 
 
 def test_synthetic_android_reads_with_mocap(tmp_path):
@@ -179,16 +200,21 @@ def test_synthetic_gap_is_reported_not_fatal(tmp_path):
     assert s.meta["gaps"][0]["length_s"] == pytest.approx(101 / 200.0, abs=1e-6)
 
 
-def test_ios_units_and_boot_time(tmp_path):
-    d = tmp_path / "datasets" / "ios" / "Bob_iPhone5_NoDist_BackPocket"
+def write_ios(root: Path, name="Bob_iPhone5_NoDist_BackPocket", n=300):
+    d = root / "datasets" / "ios" / name
     d.mkdir(parents=True)
-    boot, n = 5000.0, 300
+    boot = 5000.0
     t = boot + 0.2 + np.arange(n) / 100.0
     np.savetxt(d / "accelerometer.txt", np.column_stack([t, np.zeros(n), np.zeros(n), -np.ones(n)]))
     np.savetxt(d / "gyroscope.txt", np.column_stack([t, np.zeros((n, 3))]))
     np.savetxt(d / "attitude.txt", np.column_stack([t, np.ones(n), np.zeros((n, 3))]))
     (d / "description.txt").write_text(f"[Time]\nBootTime = {boot}")
     (d / "timeAlignment.txt").write_text("0.0\n")
+    return d
+
+
+def test_ios_units_and_boot_time(tmp_path):
+    write_ios(tmp_path)
     (s,) = tyrex.read(tmp_path)
     assert s.t[0] == pytest.approx(0.2)
     assert np.allclose(s.accel, [0.0, 0.0, 9.80665])
@@ -232,3 +258,87 @@ def test_bad_files_raise_one_clear_error(tmp_path, case):
     msg = str(info.value)
     assert f"field '{field}'" in msg and "\n" not in msg
     assert d.name in msg and str(tmp_path) in msg  # names the file (or the recording folder)
+
+
+def write_running(root: Path, name="Carol_Nexus5_NoDist_RunningHand", n=2400, rate=200.0, amplitude=22.0):
+    """Running in hand: specific force swinging +-22 m/s^2 about gravity at 2.8 Hz, so |accel|
+    has a median of ~24 m/s^2 (real running-in-hand recordings reach 23.5) with correct units."""
+    d = write_android(root, name=name, n=n, rate=rate)
+    t = np.loadtxt(d / "accelerometer.txt")[:, 0]
+    w = 2 * np.pi * 2.8 * t
+    acc = np.column_stack([amplitude * np.cos(w), np.zeros(n), 9.81 + amplitude * np.sin(w)])
+    np.savetxt(d / "accelerometer.txt", np.column_stack([t, acc]))
+    return d
+
+
+def test_running_recording_with_correct_units_is_read(tmp_path):
+    d = write_running(tmp_path)
+    (s,) = tyrex.read(d)
+    assert np.median(np.linalg.norm(s.accel, axis=1)) > 22.0  # the old median check rejected this
+    g = estimate_gravity(s.t, s.accel, s.gyro)
+    assert g.source == "mean magnitude" and g.value > 9.81
+    # the same motion in units of g is still caught
+    a = np.loadtxt(d / "accelerometer.txt")
+    np.savetxt(d / "accelerometer.txt", np.column_stack([a[:, 0], a[:, 1:] / 9.81]))
+    with pytest.raises(DataFormatError, match="gravity estimated"):
+        tyrex.read(d)
+
+
+def write_upstream_tree(root: Path) -> dict:
+    """A small tree shaped like the whole upstream set: recordings of both phones, calibration
+    folders, a stray folder, an ``_old`` variant, a folder whose mocap file differs in case,
+    a running recording and one broken recording."""
+    write_android(root, name="Alice_Nexus5_NoDist_Texting")
+    write_android(root, name="Alice_Nexus5_NoDist_Texting_old")
+    write_running(root)
+    calib = write_android(root, name="calib_acc_Nexus5_d1", mocap=False)
+    (calib / "timeAlignment.txt").unlink()
+    (root / "datasets" / "ios" / "calib_gyr_iPhone5_d2").mkdir(parents=True)
+    np.savetxt(root / "datasets" / "ios" / "calib_gyr_iPhone5_d2" / "accelerometer.txt", np.zeros((5, 4)))
+    (root / "datasets" / "android" / "figures").mkdir()
+    d = write_ios(root, name="Bob_iPhone5_NoDist_Backpocket")
+    write_mocap(root, d.name, 3.2, 0.0, file_stem="Bob_iPhone5_NoDist_BackPocket")
+    broken = write_android(root, name="Dave_Nexus5_NoDist_Phoning")
+    _edit(broken / "accelerometer.txt", lambda a: _poke(a, 50, 2, np.nan))
+    return {"read": {"Alice_Nexus5_NoDist_Texting", "Alice_Nexus5_NoDist_Texting_old", "Bob_iPhone5_NoDist_Backpocket",
+                     "Carol_Nexus5_NoDist_RunningHand"},
+            "not_recordings": {"calib_acc_Nexus5_d1", "calib_gyr_iPhone5_d2", "figures"},
+            "failed": {"Dave_Nexus5_NoDist_Phoning"}}
+
+
+def test_whole_upstream_tree_reads_every_recording_and_reports_the_rest(tmp_path):
+    from xionet_sim.data.formats import FAILED, read_dataset
+
+    want = write_upstream_tree(tmp_path)
+    with pytest.raises(DataFormatError, match="Dave_Nexus5_NoDist_Phoning"):
+        tyrex.read(tmp_path)  # the strict reader stops at the broken one
+    got = read_dataset(tyrex, tmp_path)
+    by = {s.name: s for s in got.sequences}
+    assert set(by) == want["read"]
+    assert {Path(s.path).name for s in got.skipped if s.kind == NOT_A_RECORDING} == want["not_recordings"]
+    assert [(Path(s.path).name, s.kind) for s in got.failed] == [("Dave_Nexus5_NoDist_Phoning", FAILED)]
+    assert "Dave_Nexus5_NoDist_Phoning" in got.failed[0].reason and "'accelerometer'" in got.failed[0].reason
+    back = by["Bob_iPhone5_NoDist_Backpocket"]
+    assert back.has_ground_truth and back.meta["carrying_mode"] == "back_pocket"
+    assert any("case-insensitively" in n and "BackPocket.mat" in n for n in back.meta["notes"])
+    old = by["Alice_Nexus5_NoDist_Texting_old"]
+    assert old.meta["carrying_mode"] == "texting" and old.meta["variant"] == "old"
+    assert by["Carol_Nexus5_NoDist_RunningHand"].meta["carrying_mode"] == "running_hand"
+    assert got.summary() == "read 4 sequence(s); skipped 3 item(s) that are not recordings and 1 recording(s) that failed"
+
+
+def test_data_info_and_convert_take_the_upstream_tree(tmp_path, capsys):
+    import json
+
+    from xionet_sim.cli import main
+    from xionet_sim.data.store import DatasetStore
+
+    want = write_upstream_tree(tmp_path / "up")
+    assert main(["data", "info", str(tmp_path / "up")]) == 0
+    out = capsys.readouterr().out
+    assert "total: 4 sequence(s)" in out and "calib_acc_Nexus5_d1" in out and "Dave_Nexus5_NoDist_Phoning" in out
+    assert "note: Bob_iPhone5_NoDist_Backpocket: motion capture matched case-insensitively" in out
+    assert main(["data", "info", "--strict", "--json", str(tmp_path / "up")]) == 2
+    assert json.loads(capsys.readouterr().out)["totals"]["sequences"] == 4
+    assert main(["data", "convert", "--from", "tyrex", str(tmp_path / "up"), str(tmp_path / "store")]) == 0
+    assert {s.name for s in DatasetStore(tmp_path / "store")} == want["read"]

@@ -79,3 +79,32 @@ def test_resample_ground_truth_marks_missing():
     ok = gt["gt_valid"]
     assert np.allclose(gt["gt_p"][ok, 0], t_imu[ok])
     assert np.isnan(gt["gt_p"][~ok]).all()
+
+
+def test_uniform_grid_never_passes_its_end():
+    from xionet_sim.data.sequence import uniform_grid
+
+    # 100 Hz iOS-like span whose last grid point lands a rounding hair past t1
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        t0 = rng.uniform(0.0, 10.0)
+        t1 = t0 + rng.integers(10, 400) / 200.0 - rng.uniform(0, 1e-11)
+        g = uniform_grid(t0, t1, 200.0)
+        assert g[-1] <= t1 and np.all(np.diff(g) > 0)
+
+
+def test_gravity_estimate_from_still_stretches_and_from_running():
+    from xionet_sim.data.sequence import estimate_gravity, validate
+
+    t = np.arange(0, 20, 0.005)
+    still = np.tile([0.0, 0.0, 9.81], (t.size, 1)) + 0.02 * np.random.default_rng(1).standard_normal((t.size, 3))
+    g = estimate_gravity(t, still, np.zeros_like(still))
+    assert g.source == "quasi-static" and abs(g.value - 9.81) < 0.01
+    w = 2 * np.pi * 2.8 * t
+    run = np.column_stack([22 * np.cos(w), np.zeros_like(t), 9.81 + 22 * np.sin(w)])
+    g = estimate_gravity(t, run, np.ones_like(run))
+    assert g.source == "mean magnitude" and 9.81 < g.value < 30
+    seq = make_sequence()  # 2000 samples at 200 Hz
+    validate(seq.replace(accel=run[: len(seq)]))  # running in m/s^2 is valid
+    with pytest.raises(SequenceError, match="units of g"):
+        validate(seq.replace(accel=seq.accel / 9.81))

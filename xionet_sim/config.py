@@ -116,3 +116,27 @@ def load_toml(cls: type[T], path: str | Path, table: str | None = None, optional
         elif not optional_table:
             raise ConfigError(f"{path}: table [{table}] missing")
     return from_dict(cls, data, str(path))
+
+
+def parse_key_values(items: list[str], flag: str = "--option") -> dict[str, Any]:
+    """``["a=1", "gyro=uncalibrated", "x=true"]`` -> ``{"a": 1, "gyro": "uncalibrated", "x": True}``.
+
+    Values are read as JSON where they parse (numbers, true/false, lists) and kept as text
+    otherwise; ``yes``/``no`` are booleans too. The one parser behind every ``KEY=VALUE`` flag.
+    """
+    import json
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = str(item).partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key:
+            raise ConfigError(f"{flag}: expected KEY=VALUE, got {item!r}")
+        if value.lower() in ("yes", "no", "true", "false"):
+            out[key] = value.lower() in ("yes", "true")
+            continue
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out

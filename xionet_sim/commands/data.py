@@ -2,41 +2,34 @@
 
 * ``data info PATH``: a native store (manifest.json), one native ``.h5`` sequence, or a raw
   dataset in any registered format (detected, or ``--format``).
-* ``data convert --from FORMAT SRC DST``: read, resample to ``--rate`` Hz, validate, write a
-  store. A new DST is built in a temporary folder beside it and renamed into place only when
-  every sequence converted, so a failed first convert leaves no DST. Converting into an
-  existing store adds the missing sequences one by one (each write atomic) and skips those
-  already there unless ``--overwrite``: an interrupted convert resumes where it stopped.
+* ``data convert --from FORMAT SRC DST``: :func:`xionet_sim.data.convert.convert` (read,
+  resample to ``--rate`` Hz, validate, write a store atomically; resumable).
 * ``data export --to ronin|tlio|go2csv STORE OUT``: the writers, so peer tools can read
   simulated or converted data.
 
-Split rule for ``--split auto``: a split the source declares (TLIO's lists, RoNIN's lists)
-wins; otherwise ``sha256(f"{seed}:{name}")`` taken as an integer, modulo 100, gives train for
-0-69, val for 70-84, test for 85-99. It depends only on the name and the seed, so the same
-sequence lands in the same split whatever else is converted with it.
+Datasets as shipped (``formats.reading``): folders that are not recordings (Tyrex's ``calib_*``)
+are listed as set aside; a recording that fails to read or validate is listed with its file,
+field and reason and skipped; the command reads the rest, prints a summary and exits 0. With
+``--strict`` a failed recording makes ``info`` exit 2 after the listing and ``convert`` stop at
+once (a new store is then not created). Folders that are not recordings never fail a run.
+
+Split rule for ``--split auto``: :class:`~xionet_sim.data.convert.HashSplit` (a split the source
+declares wins; otherwise a hash of seed and name gives 70/15/15).
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import inspect
 import json
-import os
-import shutil
-import sys
-import tempfile
 from pathlib import Path
 
 import h5py
 
+from ..config import parse_key_values
 from ..data import formats
-from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, resample, validate
-from ..data.store import SPLITS, DatasetStore, read_sequence, usual_mode
+from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence
+from ..data.store import SPLITS, DatasetStore, read_sequence
 from ..errors import ConfigError, StoreError
-
-SPLIT_FRACTIONS = (70, 85)
-"""``sha256 % 100`` below 70 -> train, below 85 -> val, else test."""
 
 
 def register(subparsers) -> None:
@@ -50,6 +43,7 @@ def register(subparsers) -> None:
     info.add_argument("path", type=Path, help="store folder, .h5 sequence file, or raw dataset folder")
     info.add_argument("--format", choices=formats.names(), help="raw dataset format (default: detect)")
     info.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    info.add_argument("--strict", action="store_true", help="exit 2 if any recording fails to read (default: list it and go on)")
     info.set_defaults(func=cmd_info)
 
     conv = sub.add_parser("convert", help="convert a real dataset into the native store",
@@ -64,6 +58,8 @@ def register(subparsers) -> None:
     conv.add_argument("--overwrite", action="store_true", help="replace sequences already in DST")
     conv.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                       help="reader option, e.g. gyro=uncalibrated (tyrex), imu_topic=stim320_imu (grandtour)")
+    conv.add_argument("--strict", action="store_true",
+                      help="stop at the first recording that fails (default: report it, convert the rest)")
     conv.set_defaults(func=cmd_convert)
 
     exp = sub.add_parser("export", help="write a store in a peer format (ronin, tlio, go2csv)",
@@ -75,32 +71,6 @@ def register(subparsers) -> None:
 
 
 # ---- helpers -------------------------------------------------------------------------------
-
-def auto_split(name: str, seed: int = 0) -> str:
-    """Deterministic split from the name and seed (see the module docstring)."""
-    k = int(hashlib.sha256(f"{seed}:{name}".encode()).hexdigest(), 16) % 100
-    return "train" if k < SPLIT_FRACTIONS[0] else "val" if k < SPLIT_FRACTIONS[1] else "test"
-
-
-def _options(pairs: list[str]) -> dict:
-    out = {}
-    for pair in pairs:
-        if "=" not in pair:
-            raise ConfigError(f"--option {pair!r}: expected KEY=VALUE")
-        key, value = (x.strip() for x in pair.split("=", 1))
-        flags = {"true": True, "yes": True, "false": False, "no": False}
-        out[key] = flags.get(value.lower(), value)
-    return out
-
-
-def _check_options(fmt, options: dict) -> None:
-    """Reject reader options the format does not take (a typo must not be ignored)."""
-    params = inspect.signature(fmt.read).parameters
-    known = [n for n, p in params.items() if n != "path" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
-    for key in options:
-        if key not in known:
-            raise ConfigError(f"--option {key}: not an option of the {fmt.NAME} reader (options: {', '.join(known) or 'none'})")
-
 
 def _describe(seq: ImuSequence) -> dict:
     m = seq.meta
@@ -116,6 +86,8 @@ def _describe(seq: ImuSequence) -> dict:
         "gt_valid_fraction": round(float(seq.valid.mean()), 4) if seq.has_ground_truth else None,
         "gaps": len(m.get("gaps", [])),
         "split": m.get("split"),
+        "status": "ok",
+        "notes": list(m.get("notes", [])),
     }
 
 
@@ -180,92 +152,39 @@ def cmd_info(args) -> int:
         name = args.format or formats.detect_format(path)
         if name is None:
             raise ConfigError(f"{path}: not a store, a sequence file or a known dataset layout ({', '.join(formats.names())}); pass --format")
-        fmt = formats.get_format(name)
-        rows = [_describe(s) for s in fmt.read(path)]
-        kind, extra = f"{name} dataset", {"format": name}
+        result = formats.read_dataset(formats.get_format(name), path)
+        rows = [_describe(s) for s in result.sequences]
+        skipped = [s.to_json() for s in result.skipped]
+        kind, extra = f"{name} dataset", {"format": name, "skipped": skipped, "summary": result.summary()}
     totals = _totals(rows)
+    failed = [s for s in extra.get("skipped", []) if s["kind"] == formats.FAILED]
     if args.json:
         print(json.dumps({"path": str(path), "kind": kind, "sequences": rows, "totals": totals, **extra}, indent=2, default=str))
     else:
         _print_table(kind, path, rows, totals, extra.get("info"))
-    return 0
+        for s in extra.get("skipped", []):
+            print(f"skipped ({s['kind']}): {s['reason'] if s['kind'] == formats.FAILED else s['path'] + ': ' + s['reason']}")
+        for r in rows:
+            for note in r.get("notes", []):
+                print(f"note: {r['name']}: {note}")
+        if "summary" in extra:
+            print(extra["summary"])
+    return 2 if (args.strict and failed) else 0
 
 
 # ---- convert -------------------------------------------------------------------------------
 
-def convert(fmt_name: str, src: Path, dst: Path, rate: float = CANONICAL_RATE_HZ, split: str = "auto", seed: int = 0,
-            overwrite: bool = False, options: dict | None = None, progress: bool = True) -> dict:
-    """Convert ``src`` (format ``fmt_name``) into the store ``dst``; returns counts."""
-    fmt = formats.get_format(fmt_name)
-    options = options or {}
-    if not src.exists():
-        raise StoreError(f"{src}: no such file or folder")
-    if rate <= 0:
-        raise ConfigError(f"--rate {rate}: expected a positive rate in Hz")
-    _check_options(fmt, options)
-    units = fmt.sequences(src, **options)
-    conversion = {"source_format": fmt_name, "source_path": str(src.resolve()), "rate_hz": rate,
-                  "split": split, "seed": seed, "options": options}
-    info = {"source_format": fmt_name, "source_path": str(src.resolve()),
-            "conversion": {k: conversion[k] for k in ("rate_hz", "split", "seed", "options")},
-            "conversions": [conversion], "created_by": "xionet-sim data convert"}
-    fresh = not DatasetStore.is_store(dst)
-    if fresh and dst.exists() and (not dst.is_dir() or any(dst.iterdir())):
-        raise StoreError(f"{dst}: exists and is not a dataset store; choose a new destination")
-    if fresh:
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f".{dst.name}.", suffix=".partial", dir=dst.parent))
-        store = DatasetStore(work, create=True, info=info)
-    else:
-        work = dst
-        store = DatasetStore(dst)
-        store.set_info(conversions=list(store.info.get("conversions", [])) + [conversion])
-    counts = {"written": 0, "skipped": 0}
-    try:
-        bar = _progress(units, progress)
-        for unit in bar:
-            if not overwrite and fmt.sequence_name(unit, **options) in store:
-                counts["skipped"] += 1
-                continue
-            for seq in fmt.read(unit, **options):
-                if seq.name in store and not overwrite:
-                    counts["skipped"] += 1
-                    continue
-                out = resample(seq, rate)
-                validate(out, where=seq.source.get("path") or str(unit))
-                chosen = split
-                if split == "auto":
-                    declared = seq.meta.get("split")
-                    chosen = declared if declared in SPLITS else auto_split(seq.name, seed)
-                out.meta["split"] = chosen
-                store.add(out, chosen)
-                counts["written"] += 1
-        if fresh:
-            if dst.exists():
-                dst.rmdir()  # an empty folder the user made
-            usual_mode(work)
-            os.replace(work, dst)
-    except BaseException:
-        if fresh:
-            shutil.rmtree(work, ignore_errors=True)
-        raise
-    counts["sequences"] = len(DatasetStore(dst))
-    return counts
-
-
-def _progress(items, enabled: bool):
-    if not enabled or not sys.stderr.isatty():
-        return items
-    from tqdm import tqdm
-
-    return tqdm(items, desc="convert", unit="seq")
-
-
 def cmd_convert(args) -> int:
-    counts = convert(args.fmt, args.src, args.dst, rate=args.rate, split=args.split, seed=args.seed,
-                     overwrite=args.overwrite, options=_options(args.option))
-    print(f"{args.dst}: wrote {counts['written']} sequence(s), skipped {counts['skipped']} already present; "
-          f"store holds {counts['sequences']}")
+    from ..data.convert import FixedSplit, HashSplit, convert
+
+    split = HashSplit(seed=args.seed) if args.split == "auto" else FixedSplit(args.split)
+    report = convert(args.fmt, args.src, args.dst, rate=args.rate, split=split, overwrite=args.overwrite,
+                     options=parse_key_values(args.option), strict=args.strict)
+    for s in report.skipped:
+        print(f"skipped ({s.kind}): {s.reason if s.kind == 'failed' else s.path + ': ' + s.reason}")
+    print(f"{args.dst}: wrote {report.written} sequence(s), skipped {report.already_present} already present, "
+          f"{len(report.failed)} failed, {len(report.skipped) - len(report.failed)} not recordings; "
+          f"store holds {report.sequences}")
     return 0
 
 

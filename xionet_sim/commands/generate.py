@@ -10,9 +10,9 @@ sequence failed every attempt (listed in the manifest), 2 on a usage or data err
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
+from ..config import parse_key_values
 from ..errors import ConfigError
 
 FLAG_FIELDS = ("platform", "sequences", "duration", "imu", "seed", "out", "workers", "backend", "max_attempts", "name_prefix")
@@ -46,20 +46,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_generate)
 
 
-def parse_options(items: list[str]) -> dict:
-    """``["a=1", "b=rough"]`` -> ``{"a": 1, "b": "rough"}``."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"--option: expected KEY=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key.strip()] = value
-    return out
-
-
 def build_config(args: argparse.Namespace):
     from ..config import from_dict, load_toml, to_dict
     from ..sim.generate import GenerateConfig
@@ -73,7 +59,7 @@ def build_config(args: argparse.Namespace):
     if args.splits is not None:
         data["splits"] = list(args.splits)
     options = dict(data.get("options", {}))
-    options.update(parse_options(args.option))
+    options.update(parse_key_values(args.option))
     if args.scenario is not None:
         options["scenario"] = args.scenario
     data["options"] = options

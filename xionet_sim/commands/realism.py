@@ -49,6 +49,7 @@ def _preset_for(seq, override: str) -> str:
 def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None, people: int = DEFAULT_PEOPLE,
         imu: str = "auto", scenario: str = "room", progress=print) -> dict:
     """Compare and write the outputs; returns the per-mode results."""
+    from ..data import formats
     from ..data.formats import tyrex
     from ..data.store import atomic_path, write_json_atomic
     from ..sim import placements as plc
@@ -60,7 +61,10 @@ def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None
         raise ConfigError(f"--people: at least 1, got {people}")
     if not Path(real_root).exists():
         raise DataFormatError(real_root, None, "no such folder (expected a Tyrex-layout dataset root)")
-    real = tyrex.read(real_root)
+    read = formats.read_dataset(tyrex, real_root)
+    for item in read.skipped:
+        progress(f"realism: skipped ({item.kind}) {item.path}: {item.reason}")
+    real = read.sequences
     by_mode = defaultdict(list)
     for s in real:
         by_mode[s.meta.get("carrying_mode")].append(s)

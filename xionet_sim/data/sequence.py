@@ -155,7 +155,10 @@ class ValidationLimits:
         max_gap_s: largest allowed step between timestamps (s); ``None`` derives it as
             ``gap_factor`` times the median step.
         gap_factor: multiple of the median step counted as a gap when ``max_gap_s`` is None.
-        accel_g_band: median |accel| inside this band (m/s^2) looks like units of g.
+        accel_g_band: a gravity estimate (:func:`estimate_gravity`) inside this band means
+            the accelerometer is in units of g, not m/s^2.
+        accel_g_band_moving: the same for the fallback estimate (mean |accel|) of a sequence
+            with no quasi-static stretch; it may reach ~2.5 g when running, so the band is wider.
         gyro_degps_limit: a 99.9th-percentile |gyro| above this (rad/s; 2000 deg/s is 34.9
             rad/s, the largest range of common MEMS) means the gyro is in deg/s.
         quat_norm_tol: allowed deviation of a quaternion norm from 1.
@@ -164,6 +167,7 @@ class ValidationLimits:
     max_gap_s: float | None = None
     gap_factor: float = 5.0
     accel_g_band: tuple[float, float] = (0.5, 2.0)
+    accel_g_band_moving: tuple[float, float] = (0.5, 5.0)
     gyro_degps_limit: float = 40.0
     quat_norm_tol: float = 1e-3
 
@@ -219,11 +223,11 @@ def validate(seq: ImuSequence, where: str | None = None, limits: ValidationLimit
         bad = ~np.isfinite(value).all(axis=1)
         if bad.any():
             fail(name, f"{int(bad.sum())} non-finite sample(s), first at sample {int(np.flatnonzero(bad)[0])} (t={t[np.flatnonzero(bad)[0]]:.3f} s)")
-    accel_norm = np.linalg.norm(seq.accel, axis=1)
-    med = float(np.median(accel_norm))
-    lo, hi = lim.accel_g_band
-    if lo <= med <= hi:
-        fail("accel", f"median |accel| is {med:.3f}: looks like units of g, expected m/s^2 (about 9.81 at rest)")
+    grav = estimate_gravity(t, seq.accel, seq.gyro)
+    lo, hi = lim.accel_g_band if grav.source == "quasi-static" else lim.accel_g_band_moving
+    if lo <= grav.value <= hi:
+        fail("accel", f"gravity estimated as {grav.value:.3f} ({grav.describe()}): looks like units of g, "
+                      "expected m/s^2 (about 9.81 at rest)")
     gyro_norm = np.linalg.norm(seq.gyro, axis=1)
     p999 = float(np.percentile(gyro_norm, 99.9))
     if p999 > lim.gyro_degps_limit:
@@ -251,6 +255,54 @@ def validate(seq: ImuSequence, where: str | None = None, limits: ValidationLimit
     return seq
 
 
+@dataclass(frozen=True)
+class GravityEstimate:
+    """What an accelerometer stream says |g| is, in the stream's own units.
+
+    ``source`` is ``"quasi-static"`` (median |accel| over still stretches: the direct reading
+    of gravity) or ``"mean magnitude"`` (no still stretch: mean |accel|, which is at least |g|
+    for any motion that ends about as fast as it started, since |a| is frame-independent and
+    mean |a| >= |mean a_world| = |g + delta_v / T|; running lifts it to ~1.5-2.5 g).
+    """
+
+    value: float
+    source: str
+    static_s: float
+
+    def describe(self) -> str:
+        if self.source == "quasi-static":
+            return f"median |accel| over {self.static_s:.1f} s of quasi-static samples"
+        return "mean |accel|; no quasi-static stretch found"
+
+
+def estimate_gravity(t: np.ndarray, accel: np.ndarray, gyro: np.ndarray | None = None, window_s: float = 0.5,
+                     rel_std: float = 0.05, max_gyro: float = 0.5, min_static_s: float = 0.5) -> GravityEstimate:
+    """Gravity's magnitude from the still parts of a recording, robust to running and jumping.
+
+    Why not the median |accel|: a phone in a running hand reads a median of 20-24 m/s^2 with
+    correct units. A window of ``window_s`` is quasi-static when the standard deviation of
+    |accel| is under ``rel_std`` of its mean (scale-free, so it works whatever the units) and
+    |gyro| stays under ``max_gyro`` rad/s. With at least ``min_static_s`` of such samples the
+    estimate is their median |accel|; otherwise the mean |accel| (see :class:`GravityEstimate`).
+    """
+    from scipy.ndimage import maximum_filter1d, uniform_filter1d
+
+    t = np.asarray(t, dtype=float)
+    norm = np.linalg.norm(np.asarray(accel, dtype=float), axis=1)
+    n = norm.shape[0]
+    dt = float(np.median(np.diff(t))) if n > 1 else 1.0
+    w = round(window_s / dt) if dt > 0 else n
+    if 3 <= w <= n:
+        mean = uniform_filter1d(norm, w, mode="nearest")
+        var = np.maximum(uniform_filter1d(norm * norm, w, mode="nearest") - mean * mean, 0.0)
+        still = np.sqrt(var) < rel_std * np.abs(mean)
+        if gyro is not None:
+            still &= maximum_filter1d(np.linalg.norm(np.asarray(gyro, dtype=float), axis=1), w, mode="nearest") < max_gyro
+        if still.sum() * dt >= min_static_s:
+            return GravityEstimate(float(np.median(norm[still])), "quasi-static", float(still.sum() * dt))
+    return GravityEstimate(float(norm.mean()), "mean magnitude", 0.0)
+
+
 def find_gaps(t: np.ndarray, max_gap_s: float | None = None, gap_factor: float = 5.0) -> list[tuple[float, float]]:
     """Intervals ``(t_before, t_after)`` where the step between samples exceeds the limit."""
     t = np.asarray(t, dtype=float)
@@ -267,7 +319,9 @@ def find_gaps(t: np.ndarray, max_gap_s: float | None = None, gap_factor: float =
 def uniform_grid(t0: float, t1: float, rate_hz: float) -> np.ndarray:
     """Timestamps ``t0 + k / rate`` inside ``[t0, t1]`` (computed from k to avoid drift)."""
     n = int(np.floor((t1 - t0) * rate_hz + 1e-9)) + 1
-    return t0 + np.arange(n, dtype=np.float64) / rate_hz
+    # the tolerance above may admit a last point a hair past t1: clamp it, or interpolants
+    # that refuse to extrapolate (slerp) would leave it NaN
+    return np.minimum(t0 + np.arange(n, dtype=np.float64) / rate_hz, t1)
 
 
 def interp_linear(t_src: np.ndarray, x: np.ndarray, t_dst: np.ndarray) -> np.ndarray:

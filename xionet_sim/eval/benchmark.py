@@ -22,7 +22,6 @@ import torch
 
 from .. import __version__
 from ..config import from_dict, to_dict
-from ..data.sequence import resample, validate
 from ..data.store import DatasetStore
 from ..errors import BenchmarkError, XIONetSimError
 from ..filter.ekf import EkfConfig
@@ -114,24 +113,24 @@ class Harness:
             d = self.cache.dir("data", key)
             if self.cache.done("data", key) is None:
                 self.log(f"[data] reading {rd.name} ({rd.format}) from {path}")
-                self._convert_real(rd.format, path, d, rd.role)
+                self._convert_real(rd.format, path, self.cache.fresh("data", key), rd.role)
                 self.cache.finish("data", key, {"dataset": dataclasses.asdict(rd), "path": str(path)})
             role = "real-train" if rd.role == "train" else "real-test"
             self.data.append(DataRef(rd.name, d, key, None, role))
         self.timings["data_s"] = time.perf_counter() - t0
 
-    @staticmethod
-    def _convert_real(fmt: str, src: Path, dst: Path, role: str) -> None:
-        from ..data.formats import get_format
+    def _convert_real(self, fmt: str, src: Path, dst: Path, role: str) -> None:
+        """The library's convert, with the harness's split: a test set is all test; a training
+        set is split 2/3 train, 1/3 val by the name hash (stable whatever else is in the folder)."""
+        from ..data.convert import FixedSplit, HashSplit, convert
 
-        store = DatasetStore(dst, create=True, info={"format": fmt, "source": str(src)})
-        for seq in get_format(fmt).read(src):
-            if not seq.has_ground_truth:
-                continue  # nothing to score against
-            seq = validate(resample(seq, 200.0))
-            # real data: sequences used for training go 2/3 train, 1/3 val; test sets test only
-            split = "test" if role != "train" else ("val" if len(store) % 3 == 2 else "train")
-            store.add(seq, split)
+        split = FixedSplit("test") if role != "train" else HashSplit(train_below=67, val_below=100, honour_declared=False)
+        report = convert(fmt, src, dst, split=split, require_ground_truth=True, progress=False,
+                         info={"format": fmt, "source": str(src)})
+        for s in report.skipped:
+            self.notes.append(f"{src}: skipped ({s.kind}) {s.path}: {s.reason}")
+        self.log(f"[data] {src}: {report.written} sequence(s), {len(report.failed)} failed, "
+                 f"{len(report.skipped) - len(report.failed)} not recordings, {report.without_ground_truth} without ground truth")
 
     def stores(self, platform: str | None = None, roles=("sim",)) -> list[DataRef]:
         out = []

@@ -5,9 +5,14 @@ Each format module exposes::
     NAME: str
     detect(path) -> bool                       # does this folder/file look like the format?
     sequences(path, **options) -> list[Path]   # the sequence units under a dataset root
+    survey(path, **options) -> Survey          # optional: units plus what is set aside, and why
     sequence_name(unit, **options) -> str      # the name read(unit) will give (for resuming)
     read(path, **options) -> list[ImuSequence] # a root or one unit; every sequence validated
     write(seqs, out_dir, ...)                  # ronin, tlio, go2csv only; atomic
+
+``read`` is strict (the first bad unit raises). The package-wide policy for datasets as they
+are shipped (skip what is not a recording, report and skip a recording that fails, never abort
+the whole dataset for one item) lives in :mod:`.reading`: ``read_dataset(fmt, path)``.
 
 Modules are imported lazily so that ``import xionet_sim.data.formats`` stays cheap (zarr is
 only imported when a GrandTour store is actually read).
@@ -20,6 +25,10 @@ from pathlib import Path
 from types import ModuleType
 
 from ...errors import ConfigError
+from .reading import FAILED, NOT_A_RECORDING, DatasetRead, Skipped, Survey, read_dataset, read_units, survey
+
+__all__ = ["FAILED", "FORMATS", "NOT_A_RECORDING", "DatasetRead", "Skipped", "Survey", "detect_format", "get_format",
+           "names", "read_dataset", "read_units", "survey"]
 
 FORMAT_MODULES = {
     "tyrex": "tyrex",

@@ -83,6 +83,28 @@ def check_unit_quaternions(path: Path, field: str, q: np.ndarray, tol: float = 1
         raise DataFormatError(path, field, f"quaternion at row {k} has norm {np.linalg.norm(q[k]):.4f}, expected 1")
 
 
+GRAVITY_STATIC_BAND = (0.8 * G_STANDARD, 1.25 * G_STANDARD)
+"""Quasi-static |accel| (m/s^2) a correct accelerometer reads: gravity, within calibration error."""
+GRAVITY_MOVING_BAND = (0.8 * G_STANDARD, 6.0 * G_STANDARD)
+"""Mean |accel| (m/s^2) of a recording with no still stretch: at least ~|g|, and human or legged
+motion does not average 6 g (running in hand averages ~1.5-2.5 g)."""
+
+
+def check_gravity_units(path: Path, field: str, t: np.ndarray, accel: np.ndarray, gyro: np.ndarray | None) -> None:
+    """Raise unless the accelerometer (after the reader's unit conversion) sees gravity in m/s^2.
+
+    Rests on :func:`~xionet_sim.data.sequence.estimate_gravity`, never on the median |accel|,
+    which running legitimately lifts to 20+ m/s^2.
+    """
+    from ..sequence import estimate_gravity
+
+    est = estimate_gravity(t, accel, gyro)
+    lo, hi = GRAVITY_STATIC_BAND if est.source == "quasi-static" else GRAVITY_MOVING_BAND
+    if not lo <= est.value <= hi:
+        raise DataFormatError(path, field, f"gravity estimated as {est.value:.3f} m/s^2 after unit conversion "
+                                           f"({est.describe()}); expected {lo:.1f}-{hi:.1f} (wrong units?)")
+
+
 def gaps_of(t: np.ndarray, sensor: str, gap_factor: float = 5.0) -> list[dict]:
     """Gaps (steps above ``gap_factor`` x the median step) in one sensor stream, as JSON."""
     from ..sequence import find_gaps

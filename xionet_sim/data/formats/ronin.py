@@ -49,6 +49,7 @@ from ...errors import DataFormatError, SequenceError
 from ..sequence import ImuSequence, validate
 from ..store import write_json_atomic
 from ._common import atomic_dir, check_finite, check_increasing, check_shape, check_unit_quaternions
+from .reading import Survey
 
 NAME = "ronin"
 DATA_FILE = "data.hdf5"
@@ -73,7 +74,20 @@ def detect(path) -> bool:
     return any(_is_sequence_dir(p.parent) for pattern in (f"*/{DATA_FILE}", f"*/*/{DATA_FILE}") for p in path.glob(pattern))
 
 
+def survey(path, **options) -> Survey:
+    """Every folder holding ``data.hdf5``; one whose ``info.json`` is missing fails on read
+    (and is reported) instead of aborting the dataset."""
+    path = Path(path)
+    if _is_sequence_dir(path) or (path / DATA_FILE).is_file():
+        return Survey([path])
+    found = sorted({p.parent for p in path.rglob(DATA_FILE)}) if path.is_dir() else []
+    if not found:
+        raise DataFormatError(path, None, f"no RoNIN sequence folders ({DATA_FILE} + {INFO_FILE}) found")
+    return Survey(found)
+
+
 def sequences(path, **options) -> list[Path]:
+    """Strict: every sequence folder must be complete."""
     path = Path(path)
     if _is_sequence_dir(path):
         return [path]

@@ -40,6 +40,7 @@ from ...errors import DataFormatError, SequenceError
 from ..sequence import ImuSequence, validate
 from ..store import write_json_atomic
 from ._common import atomic_dir, check_finite, check_increasing, check_unit_quaternions
+from .reading import FAILED, Skipped, Survey
 
 NAME = "tlio"
 NPY = "imu0_resampled.npy"
@@ -77,7 +78,24 @@ def _read_lists(root: Path) -> dict[str, str]:
     return out
 
 
+def survey(path, **options) -> Survey:
+    """Sequence folders; a folder a split list names but that is absent is reported, not fatal."""
+    path = Path(path)
+    if (path / NPY).is_file():
+        return Survey([path])
+    if not path.is_dir():
+        raise DataFormatError(path, None, "not a TLIO dataset folder")
+    listed = _read_lists(path)
+    found = sorted(p.parent for p in path.glob(f"*/{NPY}"))
+    missing = [Skipped(str(path / name / NPY), FAILED, f"file missing (sequence listed in {SPLIT_FILES[listed[name]]})")
+               for name in listed if not (path / name / NPY).is_file()]
+    if not found:
+        raise DataFormatError(path, None, f"no sequence folders with {NPY} found")
+    return Survey(found, missing)
+
+
 def sequences(path, **options) -> list[Path]:
+    """Strict: every listed sequence must be present."""
     path = Path(path)
     if (path / NPY).is_file():
         return [path]

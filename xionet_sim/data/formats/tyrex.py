@@ -10,7 +10,10 @@ Upstream layout (``../shared/realdata/tyrex/README.md`` gives the format facts):
                                    timeAlignment.txt          -- t in s since boot
     ROOT/datasets/qualisys/<SEQ>.mat   motion capture, 60 Hz, mm, NaN for lost frames
 
-``<SEQ>`` is ``Subject_Phone_Disturbance_Mode`` (e.g. ``Thibaud_Nexus5_NoDist_Texting``).
+``<SEQ>`` is ``Subject_Phone_Disturbance_Mode`` (e.g. ``Thibaud_Nexus5_NoDist_Texting``); a
+trailing token (``..._old``) is kept as ``meta["variant"]``. Beside the recordings upstream ships
+``calib_*`` folders (phone on a table, no motion capture): :func:`survey` sets them aside as not
+recordings, and so any folder without ``accelerometer.txt``.
 
 What the reader does and why:
 
@@ -27,6 +30,11 @@ What the reader does and why:
   ``gt_valid == False``, never zeros. The rigid body is the phone itself (within a few
   degrees and centimetres), so it goes to ``gt_*``; there is no separate body trajectory.
   Velocity is the central difference of the 60 Hz positions.
+* Ground truth is matched to ``qualisys/<SEQ>.mat`` exactly, else ignoring case (with a note in
+  ``meta["notes"]``); a recording with no motion capture reads without ground truth (noted).
+  ``timeAlignment.txt`` is needed only when there is motion capture to align.
+* Units are checked against gravity seen in quasi-static stretches (or the mean |accel|
+  when there are none), never the median |accel|: running in hand has medians of 20+ m/s^2.
 * Gaps in any sensor stream are reported in ``meta["gaps"]`` rather than rejected here.
 * Known quirks: the Nexus 5 accelerometer clips at +-2 g per axis (``meta["accel_range_g"]``).
 """
@@ -41,7 +49,17 @@ import numpy as np
 from ... import frames
 from ...errors import DataFormatError
 from ..sequence import ImuSequence, ValidationLimits, interp_linear, interp_quaternions, resample_ground_truth, validate
-from ._common import G_STANDARD, check_finite, check_increasing, check_unit_quaternions, gaps_of, load_columns, overlap
+from ._common import (
+    G_STANDARD,
+    check_finite,
+    check_gravity_units,
+    check_increasing,
+    check_unit_quaternions,
+    gaps_of,
+    load_columns,
+    overlap,
+)
+from .reading import NOT_A_RECORDING, Skipped, Survey
 
 NAME = "tyrex"
 
@@ -55,24 +73,37 @@ ACCEL_RANGE_G = {"Nexus5": 2.0, "iPhone5": 8.0}
 READ_LIMITS = ValidationLimits(max_gap_s=float("inf"))
 """Gaps are reported in meta at read time, not rejected (convert resamples across them)."""
 
+CARRYING_MODES = {
+    "texting": "texting", "frontpocket": "front_pocket", "backpocket": "back_pocket", "swinging": "swinging",
+    "phoning": "phoning", "ar": "ar", "runninghand": "running_hand", "runningpocket": "running_pocket",
+}
+"""Upstream mode tokens, matched case-insensitively (upstream spells ``BackPocket`` and
+``Backpocket``), -> the carrying-mode names used across the package."""
+
 _MODE_RE = re.compile(r"(?<=[a-z0-9])(?=[A-Z])")
 
 
 def carrying_mode(mode: str) -> str:
-    """``FrontPocket`` -> ``front_pocket``, ``AR`` -> ``ar``, ``RunningHand`` -> ``running_hand``."""
-    return _MODE_RE.sub("_", mode).lower()
+    """``FrontPocket`` -> ``front_pocket``, ``AR`` -> ``ar``, ``Backpocket`` -> ``back_pocket``."""
+    return CARRYING_MODES.get(mode.lower(), _MODE_RE.sub("_", mode).lower())
 
 
 def parse_name(name: str) -> dict:
-    """Subject, phone, disturbance and carrying mode from ``Subject_Phone_Dist_Mode``."""
+    """Subject, phone, disturbance, carrying mode and any trailing variant (``_old``) of
+    ``Subject_Phone_Dist_Mode[_variant]``."""
     parts = name.split("_")
     if len(parts) < 4:
-        return {"subject": None, "phone": None, "disturbance": None, "carrying_mode": carrying_mode(parts[-1])}
+        return {"subject": None, "phone": None, "disturbance": None, "carrying_mode": carrying_mode(parts[-1]),
+                "variant": None}
+    mode, rest = parts[3], parts[4:]
+    if mode.lower() not in CARRYING_MODES and "".join(parts[3:]).lower() in CARRYING_MODES:
+        mode, rest = "".join(parts[3:]), []
     return {
         "subject": parts[0],
         "phone": parts[1],
         "disturbance": parts[2],
-        "carrying_mode": carrying_mode("".join(parts[3:])),
+        "carrying_mode": carrying_mode(mode),
+        "variant": "_".join(rest) or None,
     }
 
 
@@ -82,6 +113,11 @@ def _is_sequence_dir(path: Path) -> bool:
     return path.is_dir() and (path / "accelerometer.txt").is_file() and (
         (path / "record.properties").is_file() or (path / "description.txt").is_file()
         or path.parent.name in ("android", "ios"))
+
+
+def is_calibration(path: Path) -> bool:
+    """Upstream's ``calib_*`` folders: the phone still or turned on a table, no motion capture."""
+    return path.name.lower().startswith("calib")
 
 
 def _datasets_dir(path: Path) -> Path | None:
@@ -96,17 +132,33 @@ def detect(path) -> bool:
     return _datasets_dir(path) is not None or _is_sequence_dir(path)
 
 
-def sequences(path, **options) -> list[Path]:
+def survey(path, **options) -> Survey:
+    """Recording folders under ``path``; calibration folders and stray folders set aside."""
     path = Path(path)
     if _is_sequence_dir(path):
-        return [path]
+        if is_calibration(path):
+            return Survey([], [Skipped(str(path), NOT_A_RECORDING, "calibration folder (calib_*: no motion capture)")])
+        return Survey([path])
     root = _datasets_dir(path)
     if root is None:
         raise DataFormatError(path, None, "not a Tyrex dataset: expected datasets/android/<SEQ>/ or datasets/ios/<SEQ>/ folders, or one sequence folder with accelerometer.txt")
-    found = sorted(p for sub in ("android", "ios") for p in (root / sub).glob("*") if _is_sequence_dir(p))
-    if not found:
-        raise DataFormatError(root, None, "no recordings found under android/ or ios/")
-    return found
+    units, skipped = [], []
+    for p in sorted(p for sub in ("android", "ios") if (root / sub).is_dir() for p in (root / sub).iterdir()):
+        if not p.is_dir() or p.name.startswith("."):
+            continue
+        if is_calibration(p):
+            skipped.append(Skipped(str(p), NOT_A_RECORDING, "calibration folder (calib_*: no motion capture)"))
+        elif not _is_sequence_dir(p):
+            skipped.append(Skipped(str(p), NOT_A_RECORDING, "no accelerometer.txt"))
+        else:
+            units.append(p)
+    if not units:
+        raise DataFormatError(root, None, f"no recordings found under android/ or ios/ ({len(skipped)} folder(s) set aside)")
+    return Survey(units, skipped)
+
+
+def sequences(path, **options) -> list[Path]:
+    return survey(path, **options).units
 
 
 def sequence_name(unit, **options) -> str:
@@ -115,7 +167,11 @@ def sequence_name(unit, **options) -> str:
 
 
 def read(path, gyro: str = "calibrated", **options) -> list[ImuSequence]:
-    """Every recording under ``path`` (a dataset root or one recording folder)."""
+    """Every recording under ``path`` (a dataset root or one recording folder).
+
+    Strict: the first recording that fails raises. ``reading.read_dataset`` applies the
+    package's skip-and-report policy over :func:`survey` instead.
+    """
     return [read_sequence(p, gyro=gyro) for p in sequences(path)]
 
 
@@ -130,10 +186,11 @@ def _read_ini(path: Path) -> dict[str, str]:
     return out
 
 
-def _read_offset(seq_dir: Path) -> float:
+def _read_offset(seq_dir: Path) -> float | None:
+    """The phone-to-mocap offset, or None when the file is absent (no ground truth then)."""
     path = seq_dir / "timeAlignment.txt"
     if not path.is_file():
-        raise DataFormatError(path, "timeAlignment", "file missing (offset from phone time to motion-capture time)")
+        return None
     try:
         values = np.loadtxt(path, ndmin=1)
     except ValueError:
@@ -193,11 +250,8 @@ def read_sequence(seq_dir, gyro: str = "calibrated") -> ImuSequence:
     check_unit_quaternions(ori_file, "quaternion", q_ori)
     q_ori = frames.normalize(q_ori)
 
-    # units sanity on the raw streams before anything is interpolated
-    med = float(np.median(np.linalg.norm(accel, axis=1)))
-    if not 5.0 < med < 20.0:
-        raise DataFormatError(seq_dir / "accelerometer.txt", "accelerometer",
-                              f"median |accel| is {med:.3f} m/s^2 after unit conversion; expected about 9.8 (wrong units?)")
+    # units sanity on the raw streams before anything is interpolated (running is far from 1 g)
+    check_gravity_units(seq_dir / "accelerometer.txt", "accelerometer", t_acc, accel, interp_linear(t_gyr, gyr, t_acc))
 
     gaps = gaps_of(t_acc, "accelerometer") + gaps_of(t_gyr, "gyroscope") + gaps_of(t_ori, ori_file.stem)
     lo, hi = overlap((t_acc[0], t_acc[-1]), (t_gyr[0], t_gyr[-1]), (t_ori[0], t_ori[-1]))
@@ -217,9 +271,21 @@ def read_sequence(seq_dir, gyro: str = "calibrated") -> ImuSequence:
         accel_range_g=ACCEL_RANGE_G.get(phone),
         time_base="accelerometer",
     )
+    notes: list[str] = []
+    mocap = find_mocap(seq_dir, name)
     offset = _read_offset(seq_dir)
     meta["time_offset_s"] = offset
-    gt = _read_ground_truth(seq_dir, name, t, offset)
+    gt = None
+    if mocap is not None and mocap.name != f"{name}.mat":
+        notes.append(f"motion capture matched case-insensitively: {mocap.name} for folder {name}")
+    if mocap is not None and offset is None:
+        raise DataFormatError(seq_dir / "timeAlignment.txt", "timeAlignment",
+                              f"file missing: {mocap.name} exists but cannot be aligned without the phone-to-mocap offset")
+    if mocap is None:
+        notes.append(f"no motion capture ({_mocap_dir(seq_dir) / (name + '.mat')} not found): read without ground truth")
+    else:
+        gt = _read_ground_truth(mocap, t, offset)
+    meta["notes"] = notes
     if gt is None:
         meta["ground_truth"] = None
     else:
@@ -242,8 +308,21 @@ def read_sequence(seq_dir, gyro: str = "calibrated") -> ImuSequence:
     return validate(seq, where=str(seq_dir), limits=READ_LIMITS)
 
 
-def _mocap_path(seq_dir: Path, name: str) -> Path:
-    return seq_dir.parent.parent / "qualisys" / f"{name}.mat"
+def _mocap_dir(seq_dir: Path) -> Path:
+    return seq_dir.parent.parent / "qualisys"
+
+
+def find_mocap(seq_dir: Path, name: str) -> Path | None:
+    """``qualisys/<name>.mat``, else the one file whose name matches ignoring case (upstream
+    has a ``Backpocket`` folder beside ``BackPocket.mat``); None when there is none."""
+    folder = _mocap_dir(seq_dir)
+    exact = folder / f"{name}.mat"
+    if exact.is_file():
+        return exact
+    if not folder.is_dir():
+        return None
+    matches = sorted(p for p in folder.iterdir() if p.is_file() and p.name.lower() == f"{name}.mat".lower())
+    return matches[0] if matches else None
 
 
 def load_mocap(path: Path) -> dict:
@@ -292,10 +371,7 @@ def load_mocap(path: Path) -> dict:
     return {"t": np.arange(n) / rate, "p": p, "R": R, "valid": valid, "rate": rate}
 
 
-def _read_ground_truth(seq_dir: Path, name: str, t_imu: np.ndarray, offset: float) -> dict | None:
-    path = _mocap_path(seq_dir, name)
-    if not path.is_file():
-        return None
+def _read_ground_truth(path: Path, t_imu: np.ndarray, offset: float) -> dict:
     mocap = load_mocap(path)
     valid = mocap["valid"]
     q = np.full((len(valid), 4), np.nan)
