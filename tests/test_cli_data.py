@@ -157,5 +157,5 @@ def test_tlio_declared_splits_win_under_auto_and_export_round_trips(tmp_path, ca
 
 
 def test_unknown_format_names_the_known_ones():
-    with pytest.raises(ConfigError, match="tyrex, ronin, tlio, grandtour, go2csv"):
-        formats.get_format("euroc")
+    with pytest.raises(ConfigError, match="tyrex, ronin, tlio, grandtour, go2csv, euroc"):
+        formats.get_format("kitti")

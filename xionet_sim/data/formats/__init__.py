@@ -36,6 +36,7 @@ FORMAT_MODULES = {
     "tlio": "tlio",
     "grandtour": "grandtour",
     "go2csv": "go2csv",
+    "euroc": "euroc",
 }
 """Format name -> module in this package. Detection tries them in this order."""
 
