@@ -95,7 +95,7 @@ def test_pedestrian_items_use_the_body_target(store, sequences):
     R_ws = attitude_for(seq, "gt")
     item = ds[3]
     i = item["start"]
-    R_yaw = frames.yaw_rotation(frames.yaw_of(R_ws[i]))
+    R_yaw = frames.yaw_rotation(frames.heading_of(R_ws[i]))
     np.testing.assert_allclose(item["y"].numpy(), R_yaw.T @ (seq.body_p[i + WINDOW] - seq.body_p[i]), atol=1e-6)
 
 

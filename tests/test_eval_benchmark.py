@@ -39,12 +39,17 @@ def tiny_run(tmp_path_factory):
 
 def test_report_written_with_every_piece(tiny_run):
     out, results, _ = tiny_run
-    for name in ("results.json", "results.md", "trajectories.png", "ate_rte_boxplots.png", "error_over_time.png"):
+    from xionet_sim.eval.report import LADDER
+
+    for name in ("results.json", "results.md", "trajectories.png", "ate_rte_boxplots.png", "error_over_time.png",
+                 "ladder.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     methods = {r["method"] for r in results["rows"]}
-    assert methods == {"X-IONet", "RoNIN-ResNet", "w/o EKF"}
+    assert methods == {"X-IONet", "RoNIN-ResNet", *LADDER}  # the oracle ladder runs by default
     for r in results["rows"]:
-        assert np.isfinite(r["ate"]) and np.isfinite(r["rte"]) and r["ate"] >= 0
+        # a diverged filter is stopped and scored as failed (NaN), never as a finite absurd number
+        assert (np.isfinite(r["ate"]) and np.isfinite(r["rte"]) and r["ate"] >= 0) or (
+            r["diverged"] and r["ekf"]["diverged"])
         assert r["dataset"] == "sim-ped"
     assert any("absent" in n and "not found" in n for n in results["notes"])
     assert results["models"]["RoNIN-ResNet"]["fixed_covariance"] is True
@@ -53,6 +58,9 @@ def test_report_written_with_every_piece(tiny_run):
     assert saved["git_revision"] and saved["machine"]["cpus"] and saved["timings"]["total_s"] > 0
     md = (out / "results.md").read_text()
     assert "## Main table" in md and "X-IONet" in md and "Metric definitions" in md
+    assert "## Oracle ladder" in md and "the largest step is rung" in md and "## EKF update counts" in md
+    oracle = [r for r in results["rows"] if r["method"] == LADDER[0]]
+    assert oracle and all(r["ekf"]["accepted"] > 0 and not r["ekf"]["diverged"] for r in oracle)
 
 
 def test_rerun_uses_cache_and_gives_same_numbers(tiny_run):
@@ -62,7 +70,7 @@ def test_rerun_uses_cache_and_gives_same_numbers(tiny_run):
     t0 = time.perf_counter()
     again = run_suite(tiny_suite(), out, log=lambda m: None, progress=False)
     assert time.perf_counter() - t0 < seconds
-    key = lambda rows: sorted((r["method"], r["sequence"], r["ate"], r["rte"]) for r in rows)
+    key = lambda rows: sorted((r["method"], r["sequence"], repr(r["ate"]), repr(r["rte"])) for r in rows)  # NaN-safe
     assert key(again["rows"]) == key(first["rows"])
 
 

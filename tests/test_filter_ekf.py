@@ -13,11 +13,20 @@ from xionet_sim.errors import ConfigError, FilterError
 from xionet_sim.eval import metrics
 from xionet_sim.filter import so3
 from xionet_sim.filter import synthetic as syn
-from xionet_sim.filter.ekf import CHI2_3DOF_999, CloningEkf, EkfConfig
+from xionet_sim.filter.ekf import CHI2_3DOF_999, CloningEkf
+from xionet_sim.filter.ekf import EkfConfig as _EkfConfig
 from xionet_sim.filter.runner import GroundTruthSource, InitialState, dead_reckoning, run_filter
 
 EXACT = {"meas_cov_scale": 1.0, "gate_chi2": None, "gyro_noise_var": 1e-12, "accel_noise_var": 1e-10}
 """A filter told the truth: noise-free IMU, measurement covariance as given."""
+
+
+def EkfConfig(**fields) -> _EkfConfig:
+    """The filter in TLIO's zero-order-hold, gate-from-the-start mode: the synthetic
+    trajectories here (``synthetic.py``, "discrete") are exact for that discretisation, so
+    these tests check the filter's algebra to rounding. The defaults (midpoint hold, gate
+    warm-up) are tested in test_filter_policies.py."""
+    return _EkfConfig(**{"input_hold": "zero_order", "gate_warmup_s": 0.0, **fields})
 
 
 def _gt_init(tr, **kw):
@@ -107,13 +116,13 @@ def test_an_initial_velocity_error_is_removed_on_a_turn():
 def test_dead_reckoning_is_the_filters_propagation():
     tr = syn.random_walk(5.0, seed=3)
     init = _gt_init(tr)
-    dr = dead_reckoning(tr.t, tr.gyro, tr.accel, init)
+    dr = dead_reckoning(tr.t, tr.gyro, tr.accel, init, hold="zero_order")
     res = run_filter(tr.t, tr.gyro, tr.accel, None, EkfConfig(), init)
     np.testing.assert_allclose(dr.p, res.p, atol=1e-9)
     np.testing.assert_allclose(dr.R, res.R, atol=1e-12)
     # discrete-consistent IMU: strapdown reproduces the trajectory up to the trapezoid rule
     trd = syn.random_walk(5.0, seed=3, sampling="discrete")
-    drd = dead_reckoning(trd.t, trd.gyro, trd.accel, _gt_init(trd))
+    drd = dead_reckoning(trd.t, trd.gyro, trd.accel, _gt_init(trd), hold="zero_order")
     assert np.abs(drd.p - trd.p).max() < 1e-4
     np.testing.assert_allclose(drd.R, trd.R, atol=1e-10)
 
@@ -343,17 +352,17 @@ def test_config_defaults_toml_and_errors(tmp_path):
     assert (c.clone_every, c.update_every, c.window, c.n_clones) == (10, 10, 200, 21)
     path = tmp_path / "ekf.toml"
     path.write_text("[ekf]\nmeas_cov_scale = 3\nupdate_every = 20\ngate_chi2 = 11.3\n")
-    c = load_toml(EkfConfig, path, "ekf")
+    c = load_toml(_EkfConfig, path, "ekf")
     assert c.meas_cov_scale == 3.0 and c.update_every == 20 and c.gate_chi2 == 11.3
     path.write_text("[ekf]\ngate_chi2 = 0\nfirst_estimates = false\n")
-    c = load_toml(EkfConfig, path, "ekf")
+    c = load_toml(_EkfConfig, path, "ekf")
     assert c.gate_chi2 is None and c.first_estimates is False
     path.write_text("[ekf]\nupdate_every = 15\n")
     with pytest.raises(ConfigError, match="clone_every"):
-        load_toml(EkfConfig, path, "ekf")
+        load_toml(_EkfConfig, path, "ekf")
     path.write_text("[ekf]\nmeas_cov_scal = 3\n")
     with pytest.raises(ConfigError, match="meas_cov_scal"):
-        load_toml(EkfConfig, path, "ekf")
+        load_toml(_EkfConfig, path, "ekf")
     tr = syn.static(2.0)
     with pytest.raises(FilterError, match="gyro"):
         run_filter(tr.t, tr.gyro[:-1], tr.accel, None, EkfConfig(), _gt_init(tr))
@@ -369,7 +378,7 @@ def test_static_start_levels_on_gravity():
     gyro = np.tile([1e-3, -2e-3, 5e-4], (300, 1))
     init = InitialState.static_start(accel, gyro)
     np.testing.assert_allclose(init.R @ accel[0], [0, 0, 9.81], atol=1e-9)
-    assert frames.yaw_of(init.R) == pytest.approx(0.0, abs=1e-12)
+    assert frames.heading_of(init.R) == pytest.approx(0.0, abs=1e-12)
     np.testing.assert_allclose(init.b_g, gyro[0])
     assert np.all(init.v == 0)
 
@@ -382,7 +391,7 @@ def test_ground_truth_source_frames_and_result_quaternions():
     d = tr.p[250] - tr.p[50]
     z, cov = true_src.measure(None, 50, 250)
     np.testing.assert_array_equal(cov, 0.0)
-    np.testing.assert_allclose(z, frames.yaw_rotation(frames.yaw_of(tr.R[50])).T @ d, atol=1e-12)
+    np.testing.assert_allclose(z, frames.yaw_rotation(frames.heading_of(tr.R[50])).T @ d, atol=1e-12)
     z, _ = filt_src.measure(None, 50, 250, R_yaw=R_yaw)
     np.testing.assert_allclose(z, R_yaw.T @ d, atol=1e-12)
     with pytest.raises(FilterError, match="'q'"):

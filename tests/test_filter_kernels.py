@@ -9,10 +9,19 @@ from xionet_sim import frames
 from xionet_sim.data.windows import network_frame
 from xionet_sim.filter import kernels, so3
 from xionet_sim.filter import synthetic as syn
-from xionet_sim.filter.ekf import CloningEkf, EkfConfig
+from xionet_sim.filter.ekf import CloningEkf
+from xionet_sim.filter.ekf import EkfConfig as _EkfConfig
 from xionet_sim.filter.runner import GroundTruthSource, InitialState, run_filter
 
 needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed (optional 'fast' extra)")
+
+
+def EkfConfig(**fields) -> _EkfConfig:
+    """The filter in TLIO's zero-order-hold, gate-from-the-start mode: the synthetic
+    trajectories here (``synthetic.py``, "discrete") are exact for that discretisation, so
+    these tests check the filter's algebra to rounding. The defaults (midpoint hold, gate
+    warm-up) are tested in test_filter_policies.py."""
+    return _EkfConfig(**{"input_hold": "zero_order", "gate_warmup_s": 0.0, **fields})
 
 
 @pytest.fixture
@@ -202,7 +211,7 @@ def test_ground_truth_source_noise_is_one_draw_per_measurement_in_call_order():
     spans = [(0, 200), (10, 210), (5, 5), (300, 100), (20, 220), (400, 600)] * 3
     for i, j in spans:
         z, cov = src.measure(None, i, j)
-        c, s = R[i, 0, 0], R[i, 1, 0]
+        c, s = R[i, 0, 0] + R[i, 1, 1], R[i, 1, 0] - R[i, 0, 1]  # the swing-twist heading
         h = np.hypot(c, s)
         c, s = c / h, s / h
         d = tr.p[j] - tr.p[i]

@@ -132,10 +132,42 @@ def test_gravity_from_accel_maps_accel_to_up_with_zero_yaw(pitch, roll, scale):
     accel = scale * R_true.T @ np.array([0.0, 0.0, frames.GRAVITY])  # specific force at rest
     R = frames.gravity_from_accel(accel)
     np.testing.assert_allclose(R @ (accel / np.linalg.norm(accel)), [0.0, 0.0, 1.0], atol=1e-9)
-    assert abs(frames.yaw_of(R)) < 1e-9
-    np.testing.assert_allclose(R, R_true, atol=1e-8)  # roll/pitch are determined, yaw fixed at 0
+    assert abs(frames.heading_of(R)) < 1e-9
+    # tilt is determined; the heading (swing-twist) is fixed at 0
+    R_expected = frames.yaw_rotation(-frames.heading_of(R_true)) @ R_true
+    np.testing.assert_allclose(R, R_expected, atol=1e-8)
 
 
 def test_gravity_world_points_down():
     assert frames.GRAVITY_WORLD[2] == pytest.approx(-frames.GRAVITY)
     assert np.allclose(frames.GRAVITY_WORLD[:2], 0.0)
+
+
+@pytest.mark.parametrize("pitch_deg", [90.0, -90.0, 89.999, 45.0, 0.0])
+def test_heading_is_defined_with_the_x_axis_vertical(pitch_deg):
+    """Swing-twist heading: a world-z rotation on the left adds to it exactly, also at pitch
+    +-90 deg where the x axis' heading (yaw_of) is undefined; its tilt factor has no twist."""
+    for psi in (-2.5, 0.3, 1.7):
+        R = Rotation.from_euler("ZYX", [psi, np.radians(pitch_deg), 0.2]).as_matrix()
+        for a in (0.0, 0.9, -3.0):
+            d = frames.heading_of(frames.yaw_rotation(a) @ R) - frames.heading_of(R) - a
+            assert abs(np.angle(np.exp(1j * d))) < 1e-9
+        T = frames.yaw_rotation(-frames.heading_of(R)) @ R
+        assert abs(frames.heading_of(T)) < 1e-9
+        assert abs(T[1, 0] - T[0, 1]) < 1e-9  # no twist left about z
+
+
+def test_heading_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    mats = list(Rotation.random(20, random_state=4).as_matrix())
+    mats += [Rotation.from_euler("ZYX", [0.4, np.pi / 2, 0.1]).as_matrix()]  # x axis vertical
+    for R in mats:
+        J = frames.heading_jacobian(R)
+        e = 1e-6
+        for k in range(3):
+            d = np.zeros(3)
+            d[k] = e
+            fd = (frames.heading_of(Rotation.from_rotvec(d).as_matrix() @ R)
+                  - frames.heading_of(Rotation.from_rotvec(-d).as_matrix() @ R)) / (2 * e)
+            assert abs(np.angle(np.exp(1j * fd * 2 * e)) / (2 * e) - J[k]) < 1e-5
+    assert rng is not None

@@ -43,7 +43,8 @@ def test_constant_velocity_target_is_heading_rotated_velocity(yaw, pitch, roll, 
     seq = constant_sequence(R, v)
     starts = window_starts(seq, SPEC, "gt")
     X, Y = make_windows(seq, starts, SPEC, attitude_for(seq, "gt"), dtype=np.float64)
-    expected = Rotation.from_euler("z", yaw).inv().apply(v) * (WINDOW / RATE)  # R_yaw^T v * 1 s
+    psi = frames.heading_of(R)  # the swing-twist heading (the ZYX yaw when level)
+    expected = Rotation.from_euler("z", psi).inv().apply(v) * (WINDOW / RATE)  # R_yaw^T v * 1 s
     np.testing.assert_allclose(Y, np.broadcast_to(expected, Y.shape), atol=1e-9)
     x, y = make_window(seq, int(starts[3]), SPEC, attitude_for(seq, "gt"))
     np.testing.assert_allclose(y, expected, atol=1e-5)
@@ -69,7 +70,7 @@ def test_turning_tilted_sensor_reads_world_rate_and_gravity_in_network_frame():
         assert x.shape == (6, WINDOW) and x.dtype == np.float32
         np.testing.assert_allclose(x[:3].T, np.broadcast_to([0.0, 0.0, w], (WINDOW, 3)), atol=1e-6)
         np.testing.assert_allclose(x[3:].T, np.broadcast_to([0.0, 0.0, frames.GRAVITY], (WINDOW, 3)), atol=1e-5)
-        np.testing.assert_allclose(frames.yaw_of(R_yaw), frames.yaw_of(R_ws[i]), atol=1e-12)
+        np.testing.assert_allclose(frames.heading_of(R_yaw), frames.heading_of(R_ws[i]), atol=1e-12)
 
 
 def test_heading_invariance():
@@ -110,7 +111,7 @@ def test_pedestrian_target_is_the_body_not_the_phone():
     R_ws = attitude_for(seq, "gt")
     starts = window_starts(seq, SPEC, "gt")
     _, Y = make_windows(seq, starts, SPEC, R_ws, dtype=np.float64)
-    R_yaw_T = Rotation.from_euler("z", frames.yaw_of(R_ws[starts])[:, None]).inv()
+    R_yaw_T = Rotation.from_euler("z", frames.heading_of(R_ws[starts])[:, None]).inv()
     body = R_yaw_T.apply(seq.body_p[starts + WINDOW] - seq.body_p[starts])
     phone = R_yaw_T.apply(seq.gt_p[starts + WINDOW] - seq.gt_p[starts])
     np.testing.assert_allclose(Y, body, atol=1e-9)

@@ -108,6 +108,35 @@ def yaw_of(R: np.ndarray) -> np.ndarray:
     return np.arctan2(R[..., 1, 0], R[..., 0, 0])
 
 
+def heading_of(R: np.ndarray) -> np.ndarray:
+    """Heading (rad) of world-from-body rotations: the twist about world z in the swing-twist
+    split ``R = R_z(psi) T`` with ``T`` a rotation about a horizontal axis (the tilt).
+
+    ``psi = atan2(R10 - R01, R00 + R11)`` (``= 2 atan2(q_z, q_w)``). It equals the ZYX yaw of
+    :func:`yaw_of` for a level body and differs from it only with tilt; unlike the x axis'
+    heading it stays defined when the body x axis is vertical (a phone held upright, running
+    with it in hand: pitch +-90 deg). Undefined only for a rotation by pi about a horizontal
+    axis (body z pointing straight down with no twist), where ``q_w = q_z = 0``. Adds exactly
+    under world-z rotations: ``heading_of(R_z(a) R) = heading_of(R) + a``.
+    """
+    R = np.asarray(R, dtype=float)
+    return np.arctan2(R[..., 1, 0] - R[..., 0, 1], R[..., 0, 0] + R[..., 1, 1])
+
+
+def heading_jacobian(R: np.ndarray) -> np.ndarray:
+    """``d heading_of(Exp(dtheta) R) / d dtheta`` at 0 (left, world-frame perturbation), (..., 3).
+
+    With ``s = R10 - R01``, ``c = R00 + R11``: ``[s R21 - c R20, -c R21 - s R20, c^2 + s^2] /
+    (c^2 + s^2)``; exactly ``e_z`` for a level body.
+    """
+    R = np.asarray(R, dtype=float)
+    s = R[..., 1, 0] - R[..., 0, 1]
+    c = R[..., 0, 0] + R[..., 1, 1]
+    n2 = c * c + s * s
+    return np.stack([(s * R[..., 2, 1] - c * R[..., 2, 0]) / n2, (-c * R[..., 2, 1] - s * R[..., 2, 0]) / n2,
+                     np.ones_like(n2)], axis=-1)
+
+
 def yaw_rotation(yaw: np.ndarray) -> np.ndarray:
     """Rotation matrices about world z by ``yaw`` radians."""
     yaw = np.asarray(yaw, dtype=float)
@@ -137,4 +166,4 @@ def gravity_from_accel(accel: np.ndarray) -> np.ndarray:
     up = up / np.linalg.norm(up)
     rot, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [up])
     R = rot.as_matrix()
-    return yaw_rotation(-yaw_of(R)) @ R
+    return yaw_rotation(-heading_of(R)) @ R

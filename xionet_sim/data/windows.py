@@ -68,8 +68,10 @@ class WindowSpec:
 # ---- core maths (shared with the EKF) ------------------------------------------------------
 
 def heading_frame(R_ws_first: np.ndarray) -> np.ndarray:
-    """The yaw-only rotation ``R_yaw`` (world from network frame) of an attitude."""
-    return frames.yaw_rotation(frames.yaw_of(R_ws_first))
+    """The heading-only rotation ``R_yaw`` (world from network frame) of an attitude; the
+    heading is the swing-twist one (:func:`~xionet_sim.frames.heading_of`), defined also when
+    the sensor's x axis is vertical."""
+    return frames.yaw_rotation(frames.heading_of(R_ws_first))
 
 
 def network_frame(gyro: np.ndarray, accel: np.ndarray, R_ws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -20,15 +20,32 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import __version__
+from .. import __version__, frames
 from ..config import from_dict, to_dict
 from ..data.store import DatasetStore
 from ..errors import BenchmarkError, XIONetSimError
 from ..filter.ekf import EkfConfig
+from ..filter.runner import GroundTruthSource
 from ..models.classifier import Router
 from . import metrics
 from .cache import StageCache, content_key, source_fingerprint
-from .pipeline import ModelSource, RoutedSource, TrajectoryResult, run_ekf, run_network_only
+from .pipeline import (
+    ModelSource,
+    RoutedSource,
+    TrajectoryResult,
+    ekf_config_for,
+    integrate_displacements,
+    network_only_windows,
+    predict_displacements,
+    run_ekf,
+    run_network_only,
+)
+from .report import LADDER
+
+ORACLE_NOISE_M = 0.01
+"""Per-axis 1-sigma of the noise on the oracle rungs' ground-truth displacements (1 cm)."""
+
+
 from .suite import ModelSpec, Suite
 
 QUADRUPED_ROBOTS = ("go2", "anymal")
@@ -131,6 +148,10 @@ class Harness:
             self.notes.append(f"{src}: skipped ({s.kind}) {s.path}: {s.reason}")
         self.log(f"[data] {src}: {report.written} sequence(s), {len(report.failed)} failed, "
                  f"{len(report.skipped) - len(report.failed)} not recordings, {report.without_ground_truth} without ground truth")
+
+    def ekf_for(self, seq) -> EkfConfig:
+        """The filter settings for ``seq``: derived from its IMU, then the suite's ``[ekf]``."""
+        return ekf_config_for(seq, self.suite.ekf, f"suite {self.suite.name}: [ekf]")
 
     def stores(self, platform: str | None = None, roles=("sim",)) -> list[DataRef]:
         out = []
@@ -358,7 +379,7 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
             else:
                 src = RoutedSource(classifier.model, {p: m.model for p, m in ex.items()}, platforms,
                                    {p: m.fixed_cov for p, m in ex.items() if m.fixed_cov is not None})
-            traj, res = run_ekf(seq, src, h.ekf_config)
+            traj, res = run_ekf(seq, src, h.ekf_for(seq))
             extra = _filter_extra(res)
             if classifier is not None:
                 truth = plat_index.get(seq.platform)
@@ -371,8 +392,30 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
 
     def single_runner(tm: TrainedModel):
         def run(seq):
-            traj, res = run_ekf(seq, ModelSource(tm.model, tm.fixed_cov), h.ekf_config)
+            traj, res = run_ekf(seq, ModelSource(tm.model, tm.fixed_cov), h.ekf_for(seq))
             return traj, _filter_extra(res)
+        return run
+
+    def oracle_runner(target: str):
+        """Rungs (a) and (b): the filter fed ground-truth displacements (1 cm noise) of the IMU
+        itself (scored on the IMU's trajectory) or of the odometry target."""
+        def run(seq):
+            p = seq.gt_p if target == "imu" else seq.target_p
+            src = GroundTruthSource(p, noise_sigma=ORACLE_NOISE_M, q=seq.gt_q)
+            cfg = dataclasses.replace(h.ekf_for(seq), meas_cov_scale=1.0)  # the noise is known and independent
+            traj, res = run_ekf(seq, src, cfg, target=target)
+            return traj, _filter_extra(res)
+        return run
+
+    def network_gt_attitude_runner(ex: dict[str, TrainedModel]):
+        """Rung (c): network-only with the ground-truth attitude."""
+        def run(seq):
+            model = next(iter(ex.values())).model if classifier is None else Router(
+                classifier.model, {p: m.model for p, m in ex.items()}, platforms)
+            starts, X, R_yaw, _ = network_only_windows(seq, attitude=lambda s: frames.quat_to_rotmat(s.gt_q))
+            traj = integrate_displacements(seq, starts, predict_displacements(X, model), R_yaw,
+                                           {"attitude": "ground_truth"})
+            return traj, {"attitude": "ground_truth"}
         return run
 
     def network_only_runner(ex: dict[str, TrainedModel]):
@@ -389,6 +432,12 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
     methods: list[tuple[str, list, object, str]] = []  # (title, key parts, runner, group)
     xio_key = [classifier.key if classifier else None] + [experts[p].key for p in platforms]
     methods.append(("X-IONet", xio_key, routed_runner(experts), "main"))
+    if exp.oracle_ladder:
+        methods.append((LADDER[0], [], oracle_runner("imu"), "ladder"))
+        methods.append((LADDER[1], [], oracle_runner("target"), "ladder"))
+        methods.append((LADDER[2], xio_key, network_gt_attitude_runner(experts), "ladder"))
+        if "no_ekf" not in exp.ablations:
+            methods.append(("w/o EKF", xio_key, network_only_runner(experts), "ablation"))
     for title, tm in baselines.items():
         methods.append((title, [tm.key], single_runner(tm), "main"))
     if "no_ekf" in exp.ablations:

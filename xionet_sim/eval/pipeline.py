@@ -13,6 +13,7 @@ Measurement sources wrap torch models behind the filter's numpy
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -107,13 +108,64 @@ def initial_state(seq: ImuSequence, index: int = 0) -> InitialState:
     return InitialState.from_ground_truth(seq.t, p, seq.gt_q, v, index=index)
 
 
-def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None) -> tuple[TrajectoryResult, FilterResult]:
-    """The full pipeline on one sequence; the network input is built from the filter's attitude."""
+def imu_preset_of(seq: ImuSequence) -> str:
+    """The IMU preset whose error figures describe ``seq``'s sensor: the simulator's own preset
+    (``meta["imu"]``), else the real device's entry in ``filter.priors.DEVICE_PRESETS``
+    (Tyrex's ``meta["phone"]``, a robot name), else the generic consumer MEMS."""
+    from ..filter.priors import DEVICE_PRESETS
+    from ..sim.imu import PRESETS
+
+    m = seq.meta
+    if str(m.get("imu", "")).lower() in PRESETS and m.get("simulator"):
+        return str(m["imu"]).lower()
+    for key in ("phone", "robot", "device"):
+        name = str(m.get(key) or "").lower().replace(" ", "")
+        for device, preset in DEVICE_PRESETS.items():
+            if device in name:
+                return preset
+    return DEVICE_PRESETS["generic"]
+
+
+def ekf_config_for(seq: ImuSequence, overrides: dict | None = None, where: str = "[ekf]") -> EkfConfig:
+    """The EKF settings for ``seq``: priors derived from its IMU (:func:`imu_preset_of`,
+    ``filter.priors.config_for_imu``), then ``overrides`` (a suite's ``[ekf]`` table) on top."""
+    from ..config import from_dict, to_dict
+    from ..filter.priors import config_for_imu
+    from ..sim.imu import get_preset
+
+    derived = to_dict(config_for_imu(get_preset(imu_preset_of(seq))))
+    return from_dict(EkfConfig, {**derived, **dict(overrides or {})}, where)
+
+
+def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bias: bool = True,
+            target: str = "target") -> tuple[TrajectoryResult, FilterResult]:
+    """The full pipeline on one sequence; the network input is built from the filter's attitude.
+
+    ``config`` defaults to :func:`ekf_config_for`. With ``static_bias`` a still start (the first
+    second; ``filter.priors.static_start_gyro_bias``) initialises the gyro bias and its sigma.
+    ``target="imu"`` initialises and scores the IMU's own trajectory (the oracle rung that asks
+    whether the filter can follow its own sensor) instead of the odometry target.
+    """
+    from ..filter.priors import static_start_gyro_bias
+
     if seq.target_p is None or seq.gt_q is None:
         raise BenchmarkError(f"{seq.name}: the EKF benchmark needs ground-truth position and orientation")
     start = int(np.flatnonzero(seq.valid)[0])
     part = seq.slice(start, len(seq)) if start else seq
-    result = run_filter(part.t, part.gyro, part.accel, source, config or EkfConfig(), initial_state(part))
+    config = config or ekf_config_for(seq)
+    if target == "imu":
+        init = InitialState.from_ground_truth(part.t, part.gt_p, part.gt_q, part.gt_v)
+    else:
+        init = initial_state(part)
+    still = static_start_gyro_bias(part.gyro, part.accel, part.rate_hz) if static_bias else None
+    if still is not None:
+        init.b_g, sigma = still
+        config = dataclasses.replace(config, init_sigma_gyro_bias=min(config.init_sigma_gyro_bias, sigma))
+    result = run_filter(part.t, part.gyro, part.accel, source, config, init)
+    p_ref = part.gt_p if target == "imu" else part.target_p
+    traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), p_ref, part.valid,
+                            {"stats": result.stats, "static_start": still is not None})
+    return traj, result
     traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), part.target_p, part.valid, {"stats": result.stats})
     return traj, result
 
@@ -121,14 +173,15 @@ def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None) -> tuple[
 def attitude_without_ground_truth(seq: ImuSequence) -> tuple[np.ndarray, str]:
     """World-from-sensor attitude for the network-only variant and where it came from."""
     if seq.device_q is not None and np.isfinite(seq.device_q).all():
-        # the device estimate has its own heading origin: align its first yaw to ground truth,
-        # as an EKF initialised from ground truth would
+        # the device estimate has its own heading origin, a rotation about world z on the world
+        # side: remove it with the heading of the world-side error rotation at the first valid
+        # sample (RoNIN's start calibration), as an EKF initialised from ground truth would.
+        # A difference of two headings would be wrong wherever the heading is ill-conditioned.
         R_dev = frames.quat_to_rotmat(seq.device_q)
         if seq.gt_q is not None:
             k = int(np.flatnonzero(seq.valid)[0])
-            R_gt0 = frames.quat_to_rotmat(seq.gt_q[k])
-            d_yaw = frames.yaw_of(R_gt0) - frames.yaw_of(R_dev[k])
-            R_dev = frames.yaw_rotation(d_yaw) @ R_dev
+            R_err = frames.quat_to_rotmat(seq.gt_q[k]) @ R_dev[k].T
+            R_dev = frames.yaw_rotation(frames.heading_of(R_err)) @ R_dev
         return R_dev, "device"
     if seq.gt_q is None:
         raise BenchmarkError(f"{seq.name}: no attitude source (neither device_q nor gt_q)")

@@ -23,6 +23,50 @@ PAPER_TABLE = {  # the paper's Table I and ablations (ATE/RTE in metres) for ori
 }
 
 
+LADDER = ("(a) EKF + true IMU displacement", "(b) EKF + true target displacement",
+          "(c) network, true attitude", "w/o EKF", "X-IONet")
+"""The oracle ladder, rung by rung; each adds one thing the real pipeline lacks: (a) the filter
+on its own sensor's true displacements (1 cm noise), (b) on the odometry target's (for people
+the body, so the phone-body lever enters), (c) the network with the true attitude, (d) the
+network with the attitude the pipeline really has ("w/o EKF": the device's estimate), (e) the
+full pipeline (network in the EKF, windows rotated by the filter's attitude)."""
+
+LADDER_CAUSE = {1: "the filter on its own IMU", 2: "the IMU-to-target lever (measurement model)",
+                3: "the network", 4: "the attitude", 5: "the filter fusing the network"}
+"""What the step up to rung k adds (rung 1 is judged against zero error)."""
+
+
+def ladder(rows: list[dict]) -> dict[str, list[dict]]:
+    """dataset -> the rungs present, in order: {rung, ate, rte, n, failed, ate_lo, ate_hi}."""
+    out: dict[str, list[dict]] = {}
+    for ds in dict.fromkeys(r["dataset"] for r in rows):
+        rungs = []
+        for k, method in enumerate(LADDER, 1):
+            rs = [r for r in rows if r["dataset"] == ds and r["method"] == method]
+            if not rs:
+                continue
+            ates = [r["ate"] for r in rs if r["ate"] is not None and math.isfinite(r["ate"])]
+            rungs.append({"rung": k, "method": method, "ate": _mean(ates), "rte": _mean(r["rte"] for r in rs),
+                          "n": len(rs), "failed": sum(bool(r.get("diverged")) for r in rs),
+                          "ate_min": min(ates) if ates else float("nan"), "ate_max": max(ates) if ates else float("nan")})
+        if rungs:
+            out[ds] = rungs
+    return out
+
+
+def worst_step(rungs: list[dict]) -> tuple[dict, float] | None:
+    """The rung whose step up from the one below it (from 0 for the first) adds the most ATE."""
+    best, prev = None, 0.0
+    for r in rungs:
+        if not math.isfinite(r["ate"]):
+            continue
+        step = r["ate"] - prev
+        if best is None or step > best[1]:
+            best = (r, step)
+        prev = r["ate"]
+    return best
+
+
 def _mean(values) -> float:
     vals = [v for v in values if v is not None and math.isfinite(v)]
     return float(np.mean(vals)) if vals else float("nan")
@@ -103,6 +147,38 @@ def render_markdown(results: dict) -> str:
             note = ("Models without a covariance head use a fixed covariance calibrated on validation windows: "
                     f"{', '.join(fixed)}.")
             lines += [note, ""]
+    lad = ladder(rows)
+    if lad:
+        lines += ["## Oracle ladder (ATE / RTE, metres; mean and range over test sequences)", "",
+                  ("Each rung adds one thing the real pipeline lacks; the step that adds the most error names "
+                   "where the pipeline's error comes from."), "",
+                  "| dataset | rung | ATE | ATE range | RTE | sequences | failed |", "|---|---|---:|---:|---:|---:|---:|"]
+        for ds, rungs in lad.items():
+            for r in rungs:
+                lines.append(f"| {ds} | {r['method']} | {_fmt(r['ate'])} | {_fmt(r['ate_min'])}-{_fmt(r['ate_max'])} | "
+                             f"{_fmt(r['rte'])} | {r['n']} | {r['failed']} |")
+        lines += [""]
+        for ds, rungs in lad.items():
+            w = worst_step(rungs)
+            if w is not None:
+                lines.append(f"- {ds}: the largest step is rung {w[0]['method']!r} (+{w[1]:.2f} m ATE): "
+                             f"{LADDER_CAUSE[w[0]['rung']]}.")
+        lines += [""]
+    ekf_rows = [r for r in rows if isinstance(r.get("ekf"), dict)]
+    if ekf_rows:
+        lines += ["## EKF update counts (summed over test sequences)", "",
+                  "| method | dataset | accepted | gated | invalid | forced | ungated | recoveries | diverged |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        sums: dict = defaultdict(lambda: defaultdict(int))
+        for r in ekf_rows:
+            e, key = r["ekf"], (r["method"], r["dataset"])
+            for f in ("accepted", "rejected_gating", "rejected_invalid", "forced", "ungated", "recoveries"):
+                sums[key][f] += int(e.get(f, 0) or 0)
+            sums[key]["diverged"] += int(bool(e.get("diverged")))
+        for (m, d), c in sums.items():
+            lines.append(f"| {m} | {d} | {c['accepted']} | {c['rejected_gating']} | {c['rejected_invalid']} | "
+                         f"{c['forced']} | {c['ungated']} | {c['recoveries']} | {c['diverged']} |")
+        lines += [""]
     for group, title in (("ablation", "Ablations (X-IONet variants)"), ("joint", "Experts vs one joint model"),
                          ("cross_platform", "Pedestrian expert on quadruped data"),
                          ("sim_to_real", "Sim-to-real"), ("coverage", "TLIO-loss experts through the EKF")):
@@ -196,7 +272,18 @@ def render_plots(results: dict, out: Path) -> list[Path]:
         ax2.set_xlabel("time (s)")
         ax2.set_ylabel("position error (m)")
         ax2.legend(fontsize=7)
-    for f, name in ((fig, "trajectories.png"), (fig2, "error_over_time.png")):
+    lad = ladder(results["rows"])
+    fig3, axes3 = plt.subplots(1, max(1, len(lad)), figsize=(4.5 * max(1, len(lad)), 3.5), squeeze=False)
+    for ax, (ds, rungs) in zip(axes3[0], lad.items()):
+        names = [r["method"].split(" ", 1)[0] if r["method"].startswith("(") else r["method"] for r in rungs]
+        ate = [r["ate"] for r in rungs]
+        lo = [max(0.0, a - r["ate_min"]) for a, r in zip(ate, rungs)]
+        hi = [max(0.0, r["ate_max"] - a) for a, r in zip(ate, rungs)]
+        ax.bar(range(len(rungs)), ate, yerr=[lo, hi], capsize=3, color="tab:blue")
+        ax.set_xticks(range(len(rungs)), names, rotation=30, fontsize=7)
+        ax.set_ylabel("ATE (m)")
+        ax.set_title(f"{ds}: oracle ladder", fontsize=9)
+    for f, name in ((fig, "trajectories.png"), (fig2, "error_over_time.png"), (fig3, "ladder.png")):
         f.tight_layout()
         with atomic_path(out / name, ".png") as tmp:
             f.savefig(tmp, dpi=110, format="png")

@@ -122,9 +122,14 @@ class Experiments:
         cross_platform: the pedestrian expert on quadruped data (the paper's failure case).
         sim_to_real: experts trained on simulated only vs simulated + real-train datasets.
         max_test_sequences: cap per dataset on sequences scored (0 = all).
+        oracle_ladder: score the rungs below the pipeline on every test sequence (the filter on
+            true displacements of the IMU and of the target, the network with the true
+            attitude, the network with the pipeline's attitude) so that the report can say
+            where the error comes from. On by default: a number without it says nothing.
     """
 
     main_table: bool = True
+    oracle_ladder: bool = True
     classification: bool = True
     ablations: list[str] = field(default_factory=list)
     loss_coverage: bool = False

@@ -37,10 +37,14 @@ as a log-depth scan by :func:`accumulate_transition` -- and applies them once:
 whole matrix up to rounding (a test checks it) at 1/m of the cost on the large blocks.
 
 Measurement (TLIO eq. 9): between clones ``i`` and ``j`` (1 s apart),
-``h = R_yaw(R_i)^T (p_j - p_i)`` with ``R_yaw`` the heading-only rotation of clone ``i``. Under
-a left perturbation the heading ``psi = atan2(R_10, R_00)`` changes by
-``dpsi = g . dtheta_i`` with ``g = [-R_00 R_20, -R_10 R_20, c^2] / c^2``, ``c^2 = R_00^2 + R_10^2``
-(exactly ``e_z`` when clone i is level), and ``dh/dpsi = -e_z x h``; hence
+``h = R_yaw(R_i)^T (p_j - p_i)`` with ``R_yaw`` the heading-only rotation of clone ``i``. The
+heading is the swing-twist one, ``psi = atan2(R_10 - R_01, R_00 + R_11)``
+(:func:`~xionet_sim.frames.heading_of`), not the x axis' heading ``atan2(R_10, R_00)`` that TLIO
+uses: that one is undefined when the sensor's x axis is vertical (a phone held upright), where
+tiny attitude errors became huge heading errors. Under a left perturbation
+``dpsi = g . dtheta_i`` with ``g = [s R_21 - c R_20, -c R_21 - s R_20, c^2 + s^2] / (c^2 + s^2)``,
+``s = R_10 - R_01``, ``c = R_00 + R_11`` (exactly ``e_z`` when clone i is level;
+:func:`~xionet_sim.frames.heading_jacobian`), and ``dh/dpsi = -e_z x h``; hence
 ``H_theta_i = (-e_z x h) g^T``, ``H_p_i = -R_yaw^T``, ``H_p_j = R_yaw^T``.
 
 Update: innovation covariance ``S = H P H^T + s C`` (``C`` the network's covariance, ``s``
@@ -90,6 +94,9 @@ CLONE_DIM = 6
 """Error-state size of one clone [dtheta, dp]."""
 
 THETA, VEL, POS, BG, BA = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
+
+INPUT_HOLDS = ("midpoint", "zero_order")
+"""How IMU samples drive the propagation steps (``EkfConfig.input_hold``)."""
 
 CHI2_3DOF_999 = 16.266236196238129
 """Chi-square 99.9 % quantile, 3 degrees of freedom (``scipy.stats.chi2.ppf(0.999, 3)``)."""
@@ -145,6 +152,23 @@ class EkfConfig:
             after an update to the pre-update estimate, which keeps the unobservable directions
             unobservable (a test shows the 10-minute NEES with and without).
         gravity: magnitude of gravity, m/s^2 (``frames.GRAVITY``).
+        input_hold: what drives step ``k -> k+1``: ``"midpoint"`` (default), the mean of samples
+            ``k`` and ``k+1`` (the trapezoid rule of the rate and specific-force integrals), or
+            ``"zero_order"``, sample ``k`` held over the step (TLIO's). Zero-order hold lags the
+            integrals by half a sample: with an ideal simulated IMU, 1 s of dead reckoning from
+            the true state ends 0.76 deg / 5.7 cm off on a phone in hand (0.12 deg / 8.5 mm on
+            a trotting Go2), against 0.007 deg / 1.7 cm (0.004 deg / 1 mm) with the midpoint; a
+            filter with a realistic gyro-bias prior reads that lag as bias. The network window
+            is always built from the raw samples.
+        gate_warmup_s: no gating for this long after the start (TLIO gates only after 10 s):
+            the initial covariance is a guess, and the first updates must be allowed to fix it.
+        recovery_s: after ``max_gated_in_a_row`` gated updates, updates are fused without the
+            gate for this long (TLIO: 1 s once updates failed for 0.5 s), so that a filter that
+            drifted outside its own covariance is pulled back rather than given one update.
+        max_speed: a speed above this (m/s) means the filter diverged (no pedestrian or legged
+            robot the package simulates exceeds ~10 m/s).
+        max_gyro_bias: a gyro-bias estimate above this (rad/s) means divergence.
+        max_accel_bias: an accel-bias estimate above this (m/s^2) means divergence.
     """
 
     clone_every: int = 10
@@ -165,6 +189,12 @@ class EkfConfig:
     max_gated_in_a_row: int = 20
     first_estimates: bool = True
     gravity: float = frames.GRAVITY
+    input_hold: str = "midpoint"
+    gate_warmup_s: float = 10.0
+    recovery_s: float = 1.0
+    max_speed: float = 30.0
+    max_gyro_bias: float = 0.5
+    max_accel_bias: float = 3.0
 
     def __post_init__(self):
         for name in ("clone_every", "update_every", "window"):
@@ -179,6 +209,14 @@ class EkfConfig:
                      "init_sigma_accel_bias"):
             if not float(getattr(self, name)) >= 0.0:
                 raise ConfigError(f"EkfConfig: field '{name}' must be >= 0, got {getattr(self, name)}")
+        if self.input_hold not in INPUT_HOLDS:
+            raise ConfigError(f"EkfConfig: field 'input_hold' must be one of {', '.join(INPUT_HOLDS)}, got {self.input_hold!r}")
+        for name in ("gate_warmup_s", "recovery_s"):
+            if not float(getattr(self, name)) >= 0.0:
+                raise ConfigError(f"EkfConfig: field '{name}' must be >= 0, got {getattr(self, name)}")
+        for name in ("max_speed", "max_gyro_bias", "max_accel_bias"):
+            if not float(getattr(self, name)) > 0.0:
+                raise ConfigError(f"EkfConfig: field '{name}' must be > 0, got {getattr(self, name)}")
         if int(self.max_gated_in_a_row) < 0:
             raise ConfigError(f"EkfConfig: field 'max_gated_in_a_row' must be >= 0, got {self.max_gated_in_a_row}")
         if not self.meas_cov_scale > 0.0:
@@ -207,6 +245,14 @@ class FilterStats:
     forced: int = 0
     """Accepted updates (counted in ``accepted`` too) fused without the gate after
     ``max_gated_in_a_row`` consecutive gated ones."""
+    ungated: int = 0
+    """Accepted updates fused without the gate in the warm-up or a recovery window."""
+    recoveries: int = 0
+    """Times the gate was switched off for ``recovery_s`` after repeated rejections."""
+    diverged: str = ""
+    """Why the filter was stopped as diverged (empty if it was not); its estimates from that
+    instant on are NaN, never a finite absurd trajectory."""
+    diverged_at_s: float | None = None
 
     @property
     def rejected(self) -> int:
@@ -263,16 +309,18 @@ def _is_pd3(A: np.ndarray) -> bool:
 
 
 def displacement_model(R_i: np.ndarray, p_i: np.ndarray, p_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``h = R_yaw(R_i)^T (p_j - p_i)`` and its Jacobian w.r.t. ``[dtheta_i, dp_i, dp_j]``
-    (left perturbation of ``R_i``; derivation in the module docstring). Scalar arithmetic:
-    it runs at every update."""
-    r00, r10, r20 = float(R_i[0, 0]), float(R_i[1, 0]), float(R_i[2, 0])
-    c2 = r00 * r00 + r10 * r10
-    cs = math.sqrt(c2) if c2 > 0.0 else float("nan")  # pitched +-90 deg: no heading -> invalid update
-    cy, sy = r00 / cs, r10 / cs
+    """``h = R_z(psi_i)^T (p_j - p_i)`` with ``psi_i = frames.heading_of(R_i)`` (the swing-twist
+    heading) and its Jacobian w.r.t. ``[dtheta_i, dp_i, dp_j]`` (left perturbation of ``R_i``;
+    derivation in the module docstring). Scalar arithmetic: it runs at every update."""
+    r00, r01, r10, r11, r20, r21 = (float(R_i[a, b]) for a, b in ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1)))
+    s, c = r10 - r01, r00 + r11
+    n2 = c * c + s * s
+    cs = math.sqrt(n2) if n2 > 0.0 else float("nan")  # upside down with no twist: no heading -> invalid update
+    cy, sy = c / cs, s / cs
     dx, dy, dz = (float(a - b) for a, b in zip(p_j, p_i))
     h0, h1 = cy * dx + sy * dy, -sy * dx + cy * dy
-    g0, g1 = -r00 * r20 / c2 if c2 > 0.0 else float("nan"), -r10 * r20 / c2 if c2 > 0.0 else float("nan")
+    g0 = (s * r21 - c * r20) / n2 if n2 > 0.0 else float("nan")
+    g1 = (-c * r21 - s * r20) / n2 if n2 > 0.0 else float("nan")
     # columns: H_theta = (-e_z x h) [g0, g1, 1], then -R_yaw^T, then R_yaw^T
     H = np.array([
         [h1 * g0, h1 * g1, h1, -cy, -sy, 0.0, cy, sy, 0.0],
@@ -487,8 +535,9 @@ class CloningEkf:
         cols = np.concatenate([ci[:3], ci[3:], cj[3:]])
         return h, H, cols
 
-    def update(self, i: int, j: int, z: np.ndarray, cov: np.ndarray) -> UpdateOutcome:
-        """Fuse displacement ``z`` (network frame of clone ``i``) with covariance ``cov``.
+    def update(self, i: int, j: int, z: np.ndarray, cov: np.ndarray, ungated: bool = False) -> UpdateOutcome:
+        """Fuse displacement ``z`` (network frame of clone ``i``) with covariance ``cov``
+        (``ungated``: without the chi-square gate, as in the warm-up and recovery windows).
 
         Invalid input (NaN/Inf, a covariance that is not symmetric positive definite, or an
         update that would make the state or covariance non-finite) is rejected and counted in
@@ -501,7 +550,7 @@ class CloningEkf:
         except (TypeError, ValueError):
             return self._invalid("displacement or covariance is not numeric")
         if self.use_kernels and z.shape == (3,) and cov.shape == (3, 3):
-            return self._update_kernel(i, j, z, cov)
+            return self._update_kernel(i, j, z, cov, ungated)
         if z.shape != (3,) or cov.shape != (3, 3) or not (np.all(np.isfinite(z)) and np.all(np.isfinite(cov))):
             return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_INPUT])
         cov = 0.5 * (cov + cov.T)
@@ -517,7 +566,7 @@ class CloningEkf:
             return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_S])
         Sinv = np.linalg.inv(S)
         m2 = float(r @ Sinv @ r)
-        gate = self._gate()
+        gate = None if ungated else self._gate()
         if gate is not None and not m2 <= gate:
             return self._gated(r, S, m2, gate)
         K = PHt @ Sinv
@@ -535,7 +584,7 @@ class CloningEkf:
         self._inject(dx)
         return self._accepted(r, S, m2)
 
-    def _update_kernel(self, i: int, j: int, z: np.ndarray, cov: np.ndarray) -> UpdateOutcome:
+    def _update_kernel(self, i: int, j: int, z: np.ndarray, cov: np.ndarray, ungated: bool = False) -> UpdateOutcome:
         """:meth:`update` after its shape checks, through the compiled kernel (on a one-row
         update log, the layout the runner's loop logs into)."""
         ce, ns = self._clone_every, self._n_slots
@@ -544,7 +593,7 @@ class CloningEkf:
         if held[si] != i or held[sj] != j:
             raise FilterError(f"update: no clone held for samples {i} and {j} (held: {sorted(held)})")
         c = self.config
-        gate = self._gate()
+        gate = None if ungated else self._gate()
         row = self._log_row[0]
         row[kernels.LOG_Z:kernels.LOG_Z + 3], row[kernels.LOG_COV:kernels.LOG_COV + 9] = z, cov.reshape(-1)
         code, m2 = kernels.update_row(self.P, si, sj, bool(c.first_estimates), float(c.meas_cov_scale),

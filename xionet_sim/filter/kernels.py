@@ -277,7 +277,7 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
 
 
 @njit(cache=True)
-def run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, k, m, g, noise, fej, P,
+def run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, gyro_w, accel_w, dt, k, m, g, noise, fej, P,
               R_all, v_all, p_all, bg_all, ba_all, a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe,
               var_rows, var_index, var_blk, win_i, x, R_yaw):
     """The runner's block in one call: :func:`propagate_block` over samples ``k .. k + m`` of the
@@ -286,7 +286,9 @@ def run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, k, m, g, noi
     ``var_index`` stored in ``var_rows[var_blk]``, and, if ``slot >= 0``, a clone into that
     slot (covariance always; the nominal ``R, p`` copies only if ``record``, i.e. unless the
     caller re-projects ``R`` first). If ``win_i >= 0``, also the network window of rows
-    ``win_i .. a + m`` (:func:`network_window` into ``x``, ``R_yaw``) for the update that follows."""
+    ``win_i .. a + m`` (:func:`network_window` into ``x``, ``R_yaw``) for the update that follows.
+    ``gyro, accel`` drive the propagation (the runner's held inputs), ``gyro_w, accel_w`` are the
+    raw samples the network window is built from."""
     propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro[k:k + m], accel[k:k + m], dt[k:k + m], g, noise, fej,
                     P, R_all[a + 1:a + 1 + m], v_all[a + 1:a + 1 + m], p_all[a + 1:a + 1 + m])
     for l in range(a + 1, a + 1 + m):
@@ -303,7 +305,7 @@ def run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, k, m, g, noi
             clone_p_fe[slot] = p
     store_variances(P, var_index, var_rows, var_blk)
     if win_i >= 0:
-        network_window(gyro, accel, R_all, k - a, win_i, a + m, x, R_yaw)
+        network_window(gyro_w, accel_w, R_all, k - a, win_i, a + m, x, R_yaw)
 
 
 @njit(cache=True)
@@ -351,14 +353,15 @@ def clone_into(P, c0):
 @njit(cache=True)
 def _displacement(R_i, p_i, p_j, h, H):
     """``ekf.displacement_model`` into ``h`` (3,) and ``H`` (3, 9)."""
-    r00, r10, r20 = R_i[0, 0], R_i[1, 0], R_i[2, 0]
-    c2 = r00 * r00 + r10 * r10
-    cs = math.sqrt(c2) if c2 > 0.0 else np.nan
-    cy, sy = r00 / cs, r10 / cs
+    r00, r01, r10, r11, r20, r21 = R_i[0, 0], R_i[0, 1], R_i[1, 0], R_i[1, 1], R_i[2, 0], R_i[2, 1]
+    s, c = r10 - r01, r00 + r11
+    n2 = c * c + s * s
+    cs = math.sqrt(n2) if n2 > 0.0 else np.nan
+    cy, sy = c / cs, s / cs
     dx, dy, dz = p_j[0] - p_i[0], p_j[1] - p_i[1], p_j[2] - p_i[2]
     h0, h1 = cy * dx + sy * dy, -sy * dx + cy * dy
-    g0 = -r00 * r20 / c2 if c2 > 0.0 else np.nan
-    g1 = -r10 * r20 / c2 if c2 > 0.0 else np.nan
+    g0 = (s * r21 - c * r20) / n2 if n2 > 0.0 else np.nan
+    g1 = (-c * r21 - s * r20) / n2 if n2 > 0.0 else np.nan
     h[0], h[1], h[2] = h0, h1, dz
     H[:, :] = 0.0
     H[0, 0], H[0, 1], H[0, 2], H[0, 3], H[0, 4], H[0, 6], H[0, 7] = h1 * g0, h1 * g1, h1, -cy, -sy, cy, sy
@@ -517,7 +520,7 @@ def fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_
 
 @njit(cache=True)
 def fuse_and_run_block(row, si, sj, scale, gate_chi2, max_gated, counters, z, cov, log, codes, R, v, p, b_g, b_a,
-                       v_prior, p_prior, gyro, accel, dt, k, m, g, noise, fej, P, R_all, v_all, p_all, bg_all, ba_all,
+                       v_prior, p_prior, gyro, accel, gyro_w, accel_w, dt, k, m, g, noise, fej, P, R_all, v_all, p_all, bg_all, ba_all,
                        a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe, var_rows, var_index, var_blk, win_i,
                        x, R_yaw):
     """One call per block of the runner: if ``row >= 0``, first :func:`fuse` the measurement
@@ -532,7 +535,7 @@ def fuse_and_run_block(row, si, sj, scale, gate_chi2, max_gated, counters, z, co
                 entry[LOG_COV + 3 * r + s] = cov[r, s]
         fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe,
              clone_p_fe, log, codes, row, R_all, v_all, p_all, bg_all, ba_all, a, var_index, var_rows, var_blk - 1)
-    run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, k, m, g, noise, fej, P, R_all, v_all, p_all,
+    run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, gyro_w, accel_w, dt, k, m, g, noise, fej, P, R_all, v_all, p_all,
               bg_all, ba_all, a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe, var_rows, var_index, var_blk,
               win_i, x, R_yaw)
 
@@ -609,7 +612,7 @@ def network_window(gyro, accel, R_ws, k0, i, j, x, R_yaw):
     sample to the world frame, then the heading rotation: 26 products a sample instead of
     forming ``R_yaw^T R_ws`` first). An ``x`` with fewer columns gets only those (none:
     ``R_yaw`` alone, for a source without windows)."""
-    yaw = math.atan2(R_ws[i, 1, 0], R_ws[i, 0, 0])
+    yaw = math.atan2(R_ws[i, 1, 0] - R_ws[i, 0, 1], R_ws[i, 0, 0] + R_ws[i, 1, 1])  # frames.heading_of
     cy, sy = math.cos(yaw), math.sin(yaw)
     R_yaw[:, :] = 0.0
     R_yaw[0, 0], R_yaw[0, 1], R_yaw[1, 0], R_yaw[1, 1], R_yaw[2, 2] = cy, -sy, sy, cy, 1.0

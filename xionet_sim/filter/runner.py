@@ -250,10 +250,14 @@ def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConf
     diag = np.diagonal(ekf.P)  # a live (read-only) view
     var_blocks[0] = diag[_SIGMA_INDEX]
     ekf.clone(0)
-    if fast:
-        _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log)
-    else:
-        _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log)
+    sup = _Supervisor(ekf, t, k0)
+    held = held_inputs(gyro, accel, config.input_hold)
+    loop = _loop_kernels if fast else _loop_numpy
+    loop(ekf, source, held, (gyro, accel), dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log, sup)
+    if sup.failed_from is not None:
+        for arr in (R_all, v_all, p_all, bg_all, ba_all):
+            arr[sup.failed_from:] = np.nan
+        var_blocks[(sup.failed_from + step - 1) // step:] = np.nan
     # sample a+1..b carries the sigmas after its block (block index ceil(local / clone_every))
     block_of = (np.arange(m) + step - 1) // step
     sig_all = np.sqrt(np.maximum(var_blocks[block_of], 0.0))
@@ -267,12 +271,86 @@ def _measure(source, uses_frame, x, R_yaw, i, j):
     return source.measure(x, i, j, R_yaw=R_yaw) if uses_frame else source.measure(x, i, j)
 
 
-def _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log):
+def held_inputs(gyro: np.ndarray, accel: np.ndarray, hold: str = "midpoint") -> tuple[np.ndarray, np.ndarray]:
+    """The inputs that drive each propagation step (``EkfConfig.input_hold``): ``midpoint`` gives
+    ``(x_k + x_{k+1}) / 2`` for step ``k -> k+1`` (the last sample, never propagated past, kept)."""
+    if hold == "zero_order":
+        return gyro, accel
+    out = []
+    for x in (gyro, accel):
+        h = x.copy()
+        h[:-1] += x[1:]
+        h[:-1] *= 0.5
+        out.append(h)
+    return out[0], out[1]
+
+
+class _Supervisor:
+    """What both loops decide the same way outside the kernels: whether an update is fused
+    without the gate (the ``gate_warmup_s`` after the start, and ``recovery_s`` after a forced
+    update), and whether the filter diverged (checked once a second of samples)."""
+
+    CHECK_EVERY = 20
+    """Blocks between divergence checks (1 s at the default 10-sample blocks)."""
+
+    def __init__(self, ekf: CloningEkf, t: np.ndarray, k0: int):
+        c = ekf.config
+        self.ekf, self.t, self.k0 = ekf, t, k0
+        self.warm_until = t[k0] + c.gate_warmup_s
+        self.recovery_s = c.recovery_s
+        self.ungated_until = -np.inf
+        self.forced_seen = ekf.stats.forced
+        self.good_until = 0  # last local sample that passed a check
+        self.failed_from: int | None = None
+        self._blocks = 0
+
+    def ungated(self, b: int) -> bool:
+        tb = self.t[self.k0 + b]
+        return bool(tb < self.warm_until or tb < self.ungated_until)
+
+    def after_update(self, b: int, forced: int) -> None:
+        """A forced update starts a recovery window (counted in ``stats.recoveries``)."""
+        if forced > self.forced_seen:
+            self.forced_seen = forced
+            self.ungated_until = self.t[self.k0 + b] + self.recovery_s
+            self.ekf.stats.recoveries += 1
+
+    def diverged(self, b: int, force: bool = False) -> bool:
+        """Check the state at local sample ``b`` every ``CHECK_EVERY`` blocks; on divergence the
+        estimates from the last good check on are void (``failed_from``) and the reason is in
+        ``stats.diverged``."""
+        self._blocks += 1
+        if not force and self._blocks % self.CHECK_EVERY:
+            return False
+        ekf, c = self.ekf, self.ekf.config
+        reason = ""
+        diag = np.diagonal(ekf.P)
+        if not (np.isfinite(ekf.v).all() and np.isfinite(ekf.p).all() and np.isfinite(diag).all()):
+            reason = "state or covariance is not finite"
+        elif diag.min() < -1e-9:
+            reason = f"covariance lost positive definiteness (diagonal {diag.min():.3g})"
+        elif float(ekf.v @ ekf.v) > c.max_speed ** 2:
+            reason = f"speed {np.linalg.norm(ekf.v):.3g} m/s > max_speed {c.max_speed}"
+        elif float(np.abs(ekf.b_g).max()) > c.max_gyro_bias:
+            reason = f"gyro bias {np.abs(ekf.b_g).max():.3g} rad/s > max_gyro_bias {c.max_gyro_bias}"
+        elif float(np.abs(ekf.b_a).max()) > c.max_accel_bias:
+            reason = f"accel bias {np.abs(ekf.b_a).max():.3g} m/s^2 > max_accel_bias {c.max_accel_bias}"
+        if not reason:
+            self.good_until = b
+            return False
+        self.failed_from = self.good_until + 1
+        ekf.stats.diverged = reason
+        ekf.stats.diverged_at_s = float(self.t[self.k0 + b] - self.t[self.k0])
+        return True
+
+
+def _loop_numpy(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log, sup):
     """The block loop on the numpy reference path (see :func:`run_filter`)."""
     c = ekf.config
     step, upd, win = c.clone_every, c.update_every, c.window
     uses_frame = bool(getattr(source, "uses_frame", False))
     uses_window = bool(getattr(source, "uses_window", True))
+    (gyro, accel), (gyro_w, accel_w) = held, raw
     diag = np.diagonal(ekf.P)
     a, blk = 0, 0
     while a < m - 1:
@@ -285,7 +363,7 @@ def _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all
             if source is not None and b % upd == 0 and b >= win:
                 i = b - win
                 if uses_window:
-                    x, R_yaw = network_frame(gyro[k0 + i:k0 + b], accel[k0 + i:k0 + b], R_all[i:b])
+                    x, R_yaw = network_frame(gyro_w[k0 + i:k0 + b], accel_w[k0 + i:k0 + b], R_all[i:b])
                 else:
                     x, R_yaw = None, heading_frame(R_all[i])
                 out = _measure(source, uses_frame, x, R_yaw, k0 + i, k0 + b)
@@ -293,17 +371,22 @@ def _loop_numpy(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all
                     ekf.stats.skipped += 1
                 else:
                     z, cov = out
-                    res = ekf.update(i, b, z, cov)
+                    ungated = sup.ungated(b)
+                    res = ekf.update(i, b, z, cov, ungated=ungated)
                     log.add(k0 + i, k0 + b, z, cov, res)
                     if res.status == ACCEPTED:
+                        ekf.stats.ungated += ungated
                         R_all[b], v_all[b], p_all[b] = ekf.R, ekf.v, ekf.p
                         bg_all[b], ba_all[b] = ekf.b_g, ekf.b_a
+                    sup.after_update(b, ekf.stats.forced)
         blk += 1
         var_blocks[blk] = diag[_SIGMA_INDEX]
+        if sup.diverged(b, force=b == m - 1):
+            return
         a = b
 
 
-def _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log):
+def _loop_kernels(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log, sup):
     """The same loop through the compiled kernels, one call per block: the update waiting from
     the previous block (its measurement read from, its innovation written into the log's row),
     propagation, result rows, clone, variances and, before a measurement, the network window
@@ -314,7 +397,8 @@ def _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_a
     step, upd, win, n_clones = c.clone_every, c.update_every, c.window, c.n_clones
     uses_frame = bool(getattr(source, "uses_frame", False))
     uses_window = bool(getattr(source, "uses_window", True))
-    gyro, accel = np.ascontiguousarray(gyro), np.ascontiguousarray(accel)
+    gyro, accel = (np.ascontiguousarray(x) for x in held)
+    gyro_w, accel_w = (np.ascontiguousarray(x) for x in raw)
     noise, fej, scale = ekf.kernel_noise(), bool(c.first_estimates), float(c.meas_cov_scale)
     P, g = ekf.P, ekf.g
     var_index = _SIGMA_INDEX.astype(np.int64)
@@ -322,6 +406,7 @@ def _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_a
     values, codes, log_i, log_j = log.values, log.code, log.i, log.j
     no_z, no_cov = np.zeros(3), np.zeros((3, 3))
     pending, si, sj, z, cov = -1, 0, 0, no_z, no_cov  # the update waiting for the next call
+    gate_pending, ungated_pending, pending_b = 0.0, False, 0
     # outcome counting and the gate choice happen in the kernel (kernels.fuse), on these counters
     st = ekf.stats
     counters = np.array([st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run],
@@ -343,11 +428,15 @@ def _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_a
         else:
             x, R_yaw = no_x, no_R_yaw
         reproject = (ekf._blocks + 1) % REORTHONORMALISE_EVERY == 0
+        accepted_before = counters[kernels.N_ACCEPTED]
         fuse_and_run_block(
-            pending, si, sj, scale, gate_chi2, max_gated, counters, z, cov, values, codes, ekf.R, ekf.v, ekf.p,
-            ekf.b_g, ekf.b_a, ekf._v_prior, ekf._p_prior, gyro, accel, dt, k0 + a, b - a, g, noise, fej, P, R_all,
-            v_all, p_all, bg_all, ba_all, a, slot, not reproject, ekf.clone_R, ekf.clone_p, ekf.clone_R_fe,
-            ekf.clone_p_fe, var_blocks, var_index, blk, i if measure else -1, x, R_yaw)
+            pending, si, sj, scale, gate_pending, max_gated, counters, z, cov, values, codes, ekf.R, ekf.v, ekf.p,
+            ekf.b_g, ekf.b_a, ekf._v_prior, ekf._p_prior, gyro, accel, gyro_w, accel_w, dt, k0 + a, b - a, g, noise,
+            fej, P, R_all, v_all, p_all, bg_all, ba_all, a, slot, not reproject, ekf.clone_R, ekf.clone_p,
+            ekf.clone_R_fe, ekf.clone_p_fe, var_blocks, var_index, blk, i if measure else -1, x, R_yaw)
+        if pending >= 0:
+            st.ungated += int(ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
+            sup.after_update(pending_b, int(counters[kernels.N_FORCED]))
         pending = -1
         ekf.end_block()
         if clone:
@@ -371,18 +460,26 @@ def _loop_kernels(ekf, source, gyro, accel, dt, k0, m, R_all, v_all, p_all, bg_a
                 except (TypeError, ValueError):
                     shaped = False
                 if shaped:  # logged and fused by the next call
-                    pending, si, sj = u, (i // step) % n_clones, slot
+                    pending, si, sj, pending_b = u, (i // step) % n_clones, slot, b
+                    ungated_pending = sup.ungated(b)
+                    gate_pending = kernels.NO_GATE if ungated_pending else gate_chi2
                 else:  # not 3 and 3 x 3: rejected here, as CloningEkf.update does
                     log.put(u, _as_shape(z, (3,), flatten=True), _as_shape(cov, (3, 3)))
                     codes[u] = kernels.STATUS_INVALID_INPUT
                     counters[kernels.N_INVALID] += 1
                     z, cov = no_z, no_cov
+        if sup.diverged(b, force=b == m - 1 and pending < 0):
+            pending = -1
+            break
         a = b
     if pending >= 0:  # a measurement at the last sample
         log.put(pending, z, cov)
-        kernels.fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a,
+        accepted_before = counters[kernels.N_ACCEPTED]
+        kernels.fuse(P, si, sj, fej, scale, gate_pending, max_gated, counters, ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a,
                      ekf.clone_R, ekf.clone_p, ekf.clone_R_fe, ekf.clone_p_fe, values, codes, pending, R_all, v_all,
                      p_all, bg_all, ba_all, a, var_index, var_blocks, blk)
+        st.ungated += int(ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
+        sup.diverged(a, force=True)
     (st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run) = (int(n) for n in counters)
 
 
@@ -400,10 +497,13 @@ class Strapdown:
         return frames.rotmat_to_quat(self.R)
 
 
-def dead_reckoning(t, gyro, accel, init: InitialState, gravity: float = frames.GRAVITY) -> Strapdown:
+def dead_reckoning(t, gyro, accel, init: InitialState, gravity: float = frames.GRAVITY,
+                   hold: str = "midpoint") -> Strapdown:
     """Pure strapdown integration with the initial biases and the filter's discrete equations
-    (no updates, no covariance): the comparison that shows what the measurements buy."""
+    and input hold (no updates, no covariance): the comparison that shows what the
+    measurements buy."""
     t, gyro, accel = _check_inputs(t, gyro, accel)
+    gyro, accel = held_inputs(gyro, accel, hold)
     k0 = int(init.index)
     dt = np.diff(t[k0:])[:, None]
     w = gyro[k0:-1] - init.b_g
@@ -444,7 +544,7 @@ class GroundTruthSource:
         if frame == "true":
             if q is None:
                 raise FilterError("GroundTruthSource: frame='true' needs the true attitude (field 'q')")
-            yaw = frames.yaw_of(frames.quat_to_rotmat(np.asarray(q, dtype=float)))
+            yaw = frames.heading_of(frames.quat_to_rotmat(np.asarray(q, dtype=float)))
             self._cos, self._sin = np.cos(yaw), np.sin(yaw)
         self.frame = frame
         self.cov = np.diag(self.sigma**2)

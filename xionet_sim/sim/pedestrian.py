@@ -282,7 +282,7 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "pho
     idx = reading.index
     ph = motion.phone
     gt_p, gt_q, gt_v = take(ph.p)[idx], take(ph.q)[idx], take(ph.v)[idx]
-    q0 = initial_attitude(reading.accel[0], float(frames.yaw_of(frames.quat_to_rotmat(gt_q[0]))))
+    q0 = initial_attitude(reading.accel[0], float(frames.heading_of(frames.quat_to_rotmat(gt_q[0]))))
     device_q = mahony(reading.t, reading.gyro, reading.accel, q0)
     steps = np.zeros(t_phys.shape[0], dtype=np.int8)
     for ts, side in motion.steps:

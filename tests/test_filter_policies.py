@@ -1,0 +1,149 @@
+"""The filter's defaults beyond TLIO's algebra: midpoint input hold, gate warm-up and recovery,
+divergence detection, priors from the IMU, and the oracle rung on the project's own simulators."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from xionet_sim import frames
+from xionet_sim.eval.pipeline import ekf_config_for, imu_preset_of, run_ekf
+from xionet_sim.filter import kernels
+from xionet_sim.filter import synthetic as syn
+from xionet_sim.filter.ekf import CloningEkf, EkfConfig
+from xionet_sim.filter.priors import config_for_imu, static_start_gyro_bias
+from xionet_sim.filter.runner import GroundTruthSource, InitialState, dead_reckoning, run_filter
+from xionet_sim.sim.imu import PRESETS
+
+PATHS = [False, True] if kernels.HAVE_NUMBA else [False]
+
+
+def _init(tr):
+    return InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v)
+
+
+def _with_path(monkeypatch, fast):
+    monkeypatch.setattr(CloningEkf, "use_kernels", fast)
+
+
+def test_midpoint_hold_follows_sampled_motion_better_than_zero_order_hold():
+    """IMU samples of continuous motion: the trapezoid rule (midpoint hold) integrates them with
+    a far smaller attitude and position error than holding each sample over its step, whose
+    half-sample lag a filter would otherwise read as gyro bias."""
+    tr = syn.random_walk(20.0, seed=5)
+    errs = {}
+    for hold in ("midpoint", "zero_order"):
+        dr = dead_reckoning(tr.t, tr.gyro, tr.accel, _init(tr), hold=hold)
+        att = np.linalg.norm(frames.so3_log(np.einsum("nji,njk->nik", tr.R, dr.R)), axis=1)
+        errs[hold] = (att.max(), np.linalg.norm(dr.p - tr.p, axis=1).max())
+    assert errs["midpoint"][0] < 0.1 * errs["zero_order"][0]
+    assert errs["midpoint"][1] < 0.5 * errs["zero_order"][1]
+
+
+class _Liar(GroundTruthSource):
+    """Ground truth with a 5 m offset on every measurement from ``bad_from`` seconds' worth of
+    samples on: the gate rejects them, and the recovery policy must take over."""
+
+    def __init__(self, p, q, bad_from: int, offset: float = 5.0):
+        super().__init__(p, 0.01, q=q)
+        self.bad_from, self.offset = bad_from, offset
+
+    def measure(self, x, i, j, R_yaw=None):
+        z, cov = super().measure(x, i, j, R_yaw=R_yaw)
+        return (z + self.offset if i >= self.bad_from else z), cov
+
+
+@pytest.mark.parametrize("fast", PATHS)
+def test_warm_up_fuses_without_the_gate_and_recovery_opens_a_window(monkeypatch, fast):
+    _with_path(monkeypatch, fast)
+    tr = syn.random_walk(30.0, seed=1)
+    # all measurements wrong by 5 m: inside the warm-up they are fused, after it gated until the
+    # recovery policy passes them ungated for recovery_s
+    cfg = EkfConfig(meas_cov_scale=1.0, gate_warmup_s=5.0, recovery_s=1.0, max_gated_in_a_row=10)
+    res = run_filter(tr.t, tr.gyro, tr.accel, _Liar(tr.p, tr.q, bad_from=0), cfg, _init(tr))
+    st = res.stats
+    t_i = res.updates.t_i - tr.t[0]
+    warm = res.updates.status[(res.updates.t_j - tr.t[0]) < 5.0]
+    assert len(warm) > 0 and (warm == "accepted").all()
+    assert st.ungated >= len(warm) and st.recoveries >= 1 and st.forced >= 1
+    assert (res.updates.status[t_i > 20.0] == "accepted").any()  # never gated for ever
+
+
+def test_warm_up_and_recovery_agree_on_both_paths(monkeypatch):
+    if not kernels.HAVE_NUMBA:
+        pytest.skip("numba not installed: only the numpy path exists")
+    tr = syn.random_walk(20.0, seed=2)
+    cfg = EkfConfig(meas_cov_scale=1.0, gate_warmup_s=3.0, recovery_s=0.5, max_gated_in_a_row=5)
+    out = {}
+    for fast in (False, True):
+        _with_path(monkeypatch, fast)
+        out[fast] = run_filter(tr.t, tr.gyro, tr.accel, _Liar(tr.p, tr.q, bad_from=1600, offset=0.5), cfg, _init(tr))
+    assert out[False].stats == out[True].stats
+    np.testing.assert_allclose(out[False].p, out[True].p, atol=1e-6)
+
+
+@pytest.mark.parametrize("fast", PATHS)
+def test_a_diverging_filter_is_stopped_and_never_scored(monkeypatch, fast):
+    """Absurd measurements with the gate off drive the state past any physical bound: the
+    runner stops, says why, and leaves NaN rather than a finite absurd trajectory."""
+    _with_path(monkeypatch, fast)
+    tr = syn.random_walk(20.0, seed=3)
+    cfg = EkfConfig(gate_chi2=None, meas_cov_scale=1.0)
+    res = run_filter(tr.t, tr.gyro, tr.accel, _Liar(tr.p, tr.q, bad_from=600, offset=500.0), cfg, _init(tr))
+    assert res.stats.diverged and res.stats.diverged_at_s is not None
+    assert np.isnan(res.p[-1]).all() and np.isfinite(res.p[0]).all()
+    finite = np.isfinite(res.p).all(axis=1)
+    assert np.abs(res.p[finite] - tr.p[finite]).max() < 600.0
+
+
+def test_priors_follow_the_imu_preset():
+    phone = config_for_imu(PRESETS["phone"])
+    spec = PRESETS["phone"]
+    assert phone.init_sigma_gyro_bias == pytest.approx(np.hypot(spec.gyro_turn_on_bias, spec.gyro_bias_instability))
+    assert phone.init_sigma_gyro_bias > 50 * EkfConfig().init_sigma_gyro_bias  # TLIO's 1e-4 fights a phone
+    assert phone.init_sigma_accel_bias > EkfConfig().init_sigma_accel_bias
+    tactical = config_for_imu(PRESETS["tactical"])
+    assert tactical.init_sigma_gyro_bias < phone.init_sigma_gyro_bias
+    # white noise never below TLIO's (the state has no scale-factor or misalignment terms)
+    assert tactical.gyro_noise_var == EkfConfig().gyro_noise_var
+
+
+def test_real_and_simulated_sequences_find_their_imu(synthetic_sequence):
+    seq = synthetic_sequence
+    sim = seq.replace(meta={**seq.meta, "simulator": "pedestrian", "imu": "phone"})
+    assert imu_preset_of(sim) == "phone"
+    assert imu_preset_of(seq.replace(meta={"phone": "Nexus5"})) == "phone_2g"
+    assert imu_preset_of(seq.replace(meta={"phone": "iPhone5"})) == "phone"
+    assert imu_preset_of(seq.replace(meta={})) == "mems"
+    cfg = ekf_config_for(sim, {"meas_cov_scale": 3.0})
+    assert cfg.meas_cov_scale == 3.0 and cfg.init_sigma_gyro_bias == config_for_imu(PRESETS["phone"]).init_sigma_gyro_bias
+
+
+def test_static_start_sets_the_gyro_bias():
+    tr = syn.static(3.0)
+    bias = np.array([0.01, -0.005, 0.008])
+    rng = np.random.default_rng(0)
+    gyro = tr.gyro + bias + 1e-3 * rng.standard_normal(tr.gyro.shape)
+    got = static_start_gyro_bias(gyro, tr.accel)
+    assert got is not None and np.allclose(got[0], bias, atol=3e-4) and 1e-4 <= got[1] < 1e-3
+    moving = syn.random_walk(3.0, seed=1)
+    assert static_start_gyro_bias(moving.gyro, moving.accel) is None
+
+
+@pytest.mark.parametrize("platform", ["go2", "pedestrian"])
+def test_oracle_rung_a_on_the_simulators_with_an_ideal_imu(platform):
+    """The filter fed its own IMU's true displacements (1 cm) follows a 120 s simulated walk
+    to <= 0.3 m once the sensor itself is not the problem: the rung the real IMU presets then
+    stand on (see the report's ladder) measures the IMU error model, not the filter."""
+    if platform == "go2":
+        from xionet_sim.sim.quadruped import simulate_sequence
+    else:
+        from xionet_sim.sim.pedestrian import simulate_sequence
+    seq = simulate_sequence(platform, 120.0, 1001, "ideal")
+    traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q),
+                        ekf_config_for(seq, {"meas_cov_scale": 1.0}), target="imu")
+    e = np.linalg.norm(traj.p_est - traj.p_gt, axis=1)
+    assert np.sqrt(np.mean(e**2)) <= 0.3 and not res.stats.diverged
+    k = np.arange(400, len(e), 400)
+    nees = np.mean(np.sum(((traj.p_est[k] - traj.p_gt[k]) / res.sigma_p[k]) ** 2, axis=1))
+    assert nees < 6.0

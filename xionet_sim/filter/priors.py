@@ -1,0 +1,87 @@
+"""EKF settings that follow the sensor: priors and bias walks from an IMU's datasheet.
+
+TLIO's defaults (``EkfConfig``) are for its own factory-calibrated IMU: a gyro-bias prior of
+1e-4 rad/s fights a phone whose turn-on bias is ~9e-3 rad/s, and the filter then gates or
+mis-explains every honest measurement (issue 12: 1199 of 2380 ground-truth updates rejected).
+:func:`config_for_imu` takes the figures of an :class:`~xionet_sim.sim.imu.ImuSpec` (or any
+object with the same attribute names; this module does not import the simulator):
+
+* initial bias sigmas: turn-on bias and bias instability, root-sum-square; for the
+  accelerometer also the scale-factor error on gravity (``accel_scale_factor * g``), which on a
+  slowly turning device reads as a bias;
+* bias random walks: the datasheet's rate random walk plus the Gauss-Markov instability's
+  equivalent walk ``B sqrt(2 / tau)``, floored at TLIO's values;
+* white noise: the datasheet density at the filter's rate (``N^2 * rate``), floored at TLIO's
+  per-sample variances. The floor is deliberate: the state has no scale-factor,
+  misalignment, clipping or lever-arm terms, and a filter told its IMU is cleaner than that
+  becomes overconfident (measured on simulated sequences: densities alone gave 1.5-7x larger
+  oracle errors on pedestrians than the floored values).
+
+:data:`DEVICE_PRESETS` maps the devices of real datasets onto the presets whose figures they
+share (documented in ``sim/imu.py``); :func:`static_start_gyro_bias` initialises the gyro bias
+when a recording starts still.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .ekf import EkfConfig
+
+TLIO = EkfConfig()
+"""TLIO's defaults: the floors of the derived noise terms."""
+
+DEVICE_PRESETS = {
+    "nexus5": "phone_2g",  # Tyrex Nexus 5: ~200 Hz, clips at +-2 g
+    "iphone5": "phone",  # Tyrex iPhone 5: ~100 Hz, +-8 g
+    "iphone4s": "phone",
+    "iphone": "phone",
+    "go2": "mems",  # Unitree Go2 body IMU: consumer 6-axis MEMS (BMI088 class)
+    "anymal": "mems",  # ANYmal's own body IMU: industrial MEMS
+    "cpt7": "tactical",  # GrandTour's CPT7 (HG4930)
+    "hg4930": "tactical",
+    "generic": "mems",  # anything else: a consumer MEMS
+}
+"""Real device -> IMU preset whose error figures the filter assumes for it."""
+
+
+def config_for_imu(spec, base: EkfConfig | None = None, rate_hz: float = 200.0) -> EkfConfig:
+    """``base`` (default TLIO's) with priors, bias walks and noise derived from ``spec``."""
+    base = base or EkfConfig()
+    g = base.gravity
+    bg0 = math.hypot(spec.gyro_turn_on_bias, spec.gyro_bias_instability)
+    ba0 = math.sqrt(spec.accel_turn_on_bias ** 2 + spec.accel_bias_instability ** 2 + (spec.accel_scale_factor * g) ** 2)
+    bg_rw = math.hypot(spec.gyro_bias_random_walk,
+                       spec.gyro_bias_instability * math.sqrt(2.0 / max(spec.gyro_bias_correlation_time, 1e-9)))
+    ba_rw = math.hypot(spec.accel_bias_random_walk,
+                       spec.accel_bias_instability * math.sqrt(2.0 / max(spec.accel_bias_correlation_time, 1e-9)))
+    return dataclasses.replace(
+        base,
+        init_sigma_gyro_bias=max(bg0, TLIO.init_sigma_gyro_bias),
+        init_sigma_accel_bias=max(ba0, 1e-3),
+        gyro_bias_rw=max(bg_rw, TLIO.gyro_bias_rw),
+        accel_bias_rw=max(ba_rw, TLIO.accel_bias_rw),
+        gyro_noise_var=max(spec.gyro_noise_density ** 2 * rate_hz, TLIO.gyro_noise_var),
+        accel_noise_var=max(spec.accel_noise_density ** 2 * rate_hz, TLIO.accel_noise_var),
+    )
+
+
+def static_start_gyro_bias(gyro: np.ndarray, accel: np.ndarray, rate_hz: float = 200.0, seconds: float = 1.0,
+                           max_rate: float = 0.05, max_accel_std: float = 0.15) -> tuple[np.ndarray, float] | None:
+    """Gyro bias and its sigma from a still start, or None when the first ``seconds`` move.
+
+    Still means |gyro| under ``max_rate`` rad/s (a turn-on bias of a phone is ~0.01) and the
+    accelerometer's per-axis std under ``max_accel_std`` m/s^2 throughout. The sigma is the
+    standard error of the mean, floored at 1e-4 rad/s (a hand is never perfectly still).
+    """
+    n = round(seconds * rate_hz)
+    if len(gyro) < n or n < 10:
+        return None
+    w, a = np.asarray(gyro[:n], dtype=float), np.asarray(accel[:n], dtype=float)
+    if np.linalg.norm(w, axis=1).max() > max_rate or a.std(axis=0).max() > max_accel_std:
+        return None
+    sigma = max(float(w.std(axis=0).max()) / math.sqrt(n), 1e-4)
+    return w.mean(axis=0), sigma
