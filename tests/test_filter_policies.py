@@ -94,6 +94,7 @@ def test_a_diverging_filter_is_stopped_and_never_scored(monkeypatch, fast):
     assert np.isnan(res.p[-1]).all() and np.isfinite(res.p[0]).all()
     finite = np.isfinite(res.p).all(axis=1)
     assert np.abs(res.p[finite] - tr.p[finite]).max() < 600.0
+    assert set(res.updates.status) <= {"accepted", "gated", "invalid"}  # every logged row was fused
 
 
 def test_priors_follow_the_imu_preset():

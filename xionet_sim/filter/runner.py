@@ -469,7 +469,9 @@ def _loop_kernels(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all
                     counters[kernels.N_INVALID] += 1
                     z, cov = no_z, no_cov
         if sup.diverged(b, force=b == m - 1 and pending < 0):
-            pending = -1
+            if pending >= 0:  # logged but never fused: not part of the record
+                log.n = pending
+                pending = -1
             break
         a = b
     if pending >= 0:  # a measurement at the last sample
