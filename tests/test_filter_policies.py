@@ -148,3 +148,19 @@ def test_oracle_rung_a_on_the_simulators_with_an_ideal_imu(platform):
     k = np.arange(400, len(e), 400)
     nees = np.mean(np.sum(((traj.p_est[k] - traj.p_gt[k]) / res.sigma_p[k]) ** 2, axis=1))
     assert nees < 6.0
+
+
+def test_body_displacements_into_a_phone_state_do_not_diverge():
+    """Oracle rung (b): the network's target is the body, the filter's state the phone. With the
+    lever variance the pipeline adds for such sequences, true body displacements do not drive
+    the filter to divergence (without it they did, on every simulated pedestrian tried)."""
+    from xionet_sim.sim.pedestrian import simulate_sequence
+
+    seq = simulate_sequence("pedestrian", 60.0, 1001, "phone")
+    cfg = ekf_config_for(seq, {"meas_cov_scale": 1.0})
+    assert cfg.meas_cov_add > 0.0
+    traj, res = run_ekf(seq, GroundTruthSource(seq.target_p, 0.01, q=seq.gt_q), cfg)
+    assert not res.stats.diverged and np.isfinite(traj.p_est).all()
+    bare = ekf_config_for(seq, {"meas_cov_scale": 1.0, "meas_cov_add": 0.0})
+    _, res0 = run_ekf(seq, GroundTruthSource(seq.target_p, 0.01, q=seq.gt_q), bare)
+    assert res0.stats.diverged  # the evidence for the added variance

@@ -134,7 +134,18 @@ def ekf_config_for(seq: ImuSequence, overrides: dict | None = None, where: str =
     from ..sim.imu import get_preset
 
     derived = to_dict(config_for_imu(get_preset(imu_preset_of(seq))))
+    if seq.body_p is not None:  # the odometry target is not the IMU: the lever enters every measurement
+        derived["meas_cov_add"] = LEVER_VAR_M2
     return from_dict(EkfConfig, {**derived, **dict(overrides or {})}, where)
+
+
+LEVER_VAR_M2 = 0.01
+"""Per-axis variance (m^2) added to measurements of a target that is not the IMU (a person's
+body vs the phone): the phone-minus-body displacement over 1 s has a standard deviation of
+0.06-0.17 m per axis on simulated walks. Without it the filter, fed the body's TRUE
+displacements (oracle rung b), diverged on 4 of 4 simulated 120 s pedestrian sequences; with
+it none diverged (ATE 2.8-48 m: the lever is not white noise, so this keeps the filter honest
+rather than accurate; a lever state or a phone-displacement target is the real fix)."""
 
 
 def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bias: bool = True,

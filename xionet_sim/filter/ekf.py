@@ -169,6 +169,13 @@ class EkfConfig:
             robot the package simulates exceeds ~10 m/s).
         max_gyro_bias: a gyro-bias estimate above this (rad/s) means divergence.
         max_accel_bias: an accel-bias estimate above this (m/s^2) means divergence.
+        meas_cov_add: variance (m^2) added to each axis of every measurement covariance as the
+            source returns it (before ``meas_cov_scale``; the update log records the sum). It
+            stands for what the measurement model leaves out: the network predicts the BODY's
+            displacement while the state is the phone's, and the phone-minus-body displacement
+            over 1 s has a standard deviation of 0.06-0.17 m per axis on simulated walks
+            (placement-dependent: texting least, running in hand most). 0 for a sensor that is
+            its own odometry target (robots).
     """
 
     clone_every: int = 10
@@ -195,6 +202,7 @@ class EkfConfig:
     max_speed: float = 30.0
     max_gyro_bias: float = 0.5
     max_accel_bias: float = 3.0
+    meas_cov_add: float = 0.0
 
     def __post_init__(self):
         for name in ("clone_every", "update_every", "window"):
@@ -214,6 +222,8 @@ class EkfConfig:
         for name in ("gate_warmup_s", "recovery_s"):
             if not float(getattr(self, name)) >= 0.0:
                 raise ConfigError(f"EkfConfig: field '{name}' must be >= 0, got {getattr(self, name)}")
+        if not float(self.meas_cov_add) >= 0.0:
+            raise ConfigError(f"EkfConfig: field 'meas_cov_add' must be >= 0, got {self.meas_cov_add}")
         for name in ("max_speed", "max_gyro_bias", "max_accel_bias"):
             if not float(getattr(self, name)) > 0.0:
                 raise ConfigError(f"EkfConfig: field '{name}' must be > 0, got {getattr(self, name)}")

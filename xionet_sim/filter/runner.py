@@ -267,6 +267,15 @@ def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConf
                         updates=updates, stats=ekf.stats, config=config)
 
 
+def _add_diagonal(cov, value: float):
+    """``cov + value I`` for a 3 x 3 covariance; anything else is left for the update to reject."""
+    try:
+        arr = np.asarray(cov, dtype=float)
+    except (TypeError, ValueError):
+        return cov
+    return arr + value * np.eye(3) if arr.shape == (3, 3) else cov
+
+
 def _measure(source, uses_frame, x, R_yaw, i, j):
     return source.measure(x, i, j, R_yaw=R_yaw) if uses_frame else source.measure(x, i, j)
 
@@ -372,6 +381,8 @@ def _loop_numpy(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all, 
                 else:
                     z, cov = out
                     ungated = sup.ungated(b)
+                    if c.meas_cov_add > 0.0:
+                        cov = _add_diagonal(cov, c.meas_cov_add)
                     res = ekf.update(i, b, z, cov, ungated=ungated)
                     log.add(k0 + i, k0 + b, z, cov, res)
                     if res.status == ACCEPTED:
@@ -412,6 +423,7 @@ def _loop_kernels(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all
     counters = np.array([st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run],
                         dtype=np.int64)
     gate_chi2 = kernels.NO_GATE if c.gate_chi2 is None else float(c.gate_chi2)
+    cov_add = float(c.meas_cov_add)
     max_gated = int(c.max_gated_in_a_row)
     fuse_and_run_block, measure_fn = kernels.fuse_and_run_block, getattr(source, "measure", None)
     a, blk = 0, 0
@@ -456,6 +468,8 @@ def _loop_kernels(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all
                 z, cov = out
                 try:
                     z, cov = np.asarray(z, dtype=float).reshape(-1), np.ascontiguousarray(cov, dtype=float)
+                    if cov_add > 0.0 and cov.shape == (3, 3):
+                        cov = cov + cov_add * np.eye(3)
                     shaped = z.shape == (3,) and cov.shape == (3, 3)
                 except (TypeError, ValueError):
                     shaped = False
