@@ -56,7 +56,9 @@ def test_resume_skips_stored_sequences(fake, tmp_path):
     for name, stamp in stamps.items():
         assert store.path_of(name).stat().st_mtime_ns == stamp
     assert store.names() == [f"fake_0000{i}" for i in range(4)]
-    assert store.info["last_run"]["skipped"] == 2 and store.info["last_run"]["generated"] == 2
+    run = gen.last_run(out)
+    assert run["skipped"] == 2 and run["generated"] == 2 and run["damaged"] == 0
+    assert "last_run" not in store.info  # counters stay out of the manifest
     # a re-run with nothing to do simulates nothing
     generate(config(out, sequences=4), progress=False)
     assert len(fake()) == 4
@@ -97,7 +99,7 @@ def test_manifest_records_parameters_versions_and_seeds(fake, tmp_path):
     assert g["imu_spec"]["gyro_noise_density"] == pytest.approx(0.014 * np.pi / 180)
     assert g["imu_spec"]["gyro_range"] == pytest.approx(2000 * np.pi / 180)
     assert len(g["fingerprint"]) == 16
-    assert manifest["info"]["last_run"]["versions"]["numpy"] == np.__version__
+    assert gen.last_run(tmp_path / "m")["versions"]["numpy"] == np.__version__
     for i, name in enumerate(store.names()):
         src = store.entries[name].source
         assert src["index"] == i and src["seed"] == sequence_seed(42, i) and src["attempt"] == 0

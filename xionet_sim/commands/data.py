@@ -6,6 +6,14 @@
   resample to ``--rate`` Hz, validate, write a store atomically; resumable).
 * ``data export --to ronin|tlio|go2csv STORE OUT``: the writers, so peer tools can read
   simulated or converted data.
+* ``data verify STORE``: check every file of a store against the manifest's size and sha256
+  (for stores copied around); ``--repair`` regenerates damaged or missing sequences of a
+  generated store whose parameters this xionet-sim can run (``sim.generate.config_from_store``)
+  and otherwise drops their entries (and the damaged files).
+
+Integrity: ``data info`` on a store checks every file too, marks rows ``missing`` or
+``damaged`` and exits 1 when any is; ``data verify`` exits 0 when the store is intact (after
+``--repair``: when nothing is left to repair), 1 otherwise. Usage and format errors exit 2.
 
 Datasets as shipped (``formats.reading``): folders that are not recordings (Tyrex's ``calib_*``)
 are listed as set aside; a recording that fails to read or validate is listed with its file,
@@ -19,7 +27,6 @@ declares wins; otherwise a hash of seed and name gives 70/15/15).
 
 from __future__ import annotations
 
-import contextlib
 import json
 from pathlib import Path
 
@@ -28,8 +35,8 @@ import h5py
 from ..config import parse_key_values
 from ..data import formats
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence
-from ..data.store import SPLITS, DatasetStore, read_sequence
-from ..errors import ConfigError, StoreError
+from ..data.store import SPLITS, DatasetStore, FileProblem, read_sequence
+from ..errors import ConfigError, StoreError, XIONetSimError
 
 
 def register(subparsers) -> None:
@@ -62,6 +69,16 @@ def register(subparsers) -> None:
                       help="stop at the first recording that fails (default: report it, convert the rest)")
     conv.set_defaults(func=cmd_convert)
 
+    ver = sub.add_parser("verify", help="check a store's files against its manifest (size, sha256)",
+                         description="Report sequences whose file is missing or does not match the size and sha256 "
+                                     "recorded in the manifest; --repair regenerates them (generated stores) or drops them.")
+    ver.add_argument("store", type=Path, help="native store folder")
+    ver.add_argument("--repair", action="store_true",
+                     help="regenerate damaged sequences of a generated store, else drop their entries and files")
+    ver.add_argument("--json", action="store_true", help="print JSON instead of lines")
+    ver.add_argument("--no-progress", action="store_true", help="no progress bar while regenerating")
+    ver.set_defaults(func=cmd_verify)
+
     exp = sub.add_parser("export", help="write a store in a peer format (ronin, tlio, go2csv)",
                          description="Write every sequence of a store in a peer tool's layout into a new folder.")
     exp.add_argument("--to", dest="fmt", required=True, choices=("ronin", "tlio", "go2csv"), help="target format")
@@ -91,16 +108,21 @@ def _describe(seq: ImuSequence) -> dict:
     }
 
 
-def _store_row(store: DatasetStore, e) -> dict:
+def _store_row(store: DatasetStore, e, problem: FileProblem | None) -> dict:
     """A table row from the manifest plus the sequence file's metadata (attributes only)."""
     meta: dict = {}
-    with contextlib.suppress(OSError, ValueError, KeyError), h5py.File(store.root / e.file, "r") as f:
-        meta = json.loads(f.attrs.get("meta", "{}"))
+    if problem is None:
+        try:
+            with h5py.File(store.root / e.file, "r") as f:
+                meta = json.loads(f.attrs.get("meta", "{}"))
+        except (OSError, ValueError) as exc:  # matches its checksum, yet unreadable: report, do not hide
+            problem = FileProblem(e.name, e.file, "damaged", f"{store.root / e.file}: unreadable ({exc})")
     return {"name": e.name, "platform": e.platform, "carrying_mode": meta.get("carrying_mode"),
             "device": meta.get("device") or meta.get("robot"), "samples": e.samples, "rate_hz": e.rate_hz,
             "native_rate_hz": meta.get("native_rate_hz"), "duration_s": e.duration_s,
             "ground_truth": e.has_ground_truth, "gt_valid_fraction": None, "gaps": len(meta.get("gaps", [])),
-            "split": e.split}
+            "split": e.split, "status": problem.kind if problem else "ok",
+            **({"problem": problem.detail} if problem else {})}
 
 
 def _totals(rows: list[dict]) -> dict:
@@ -143,7 +165,9 @@ def cmd_info(args) -> int:
         raise StoreError(f"{path}: no such file or folder")
     if DatasetStore.is_store(path):
         store = DatasetStore(path)
-        rows = sorted((_store_row(store, e) for e in store.entries.values()), key=lambda r: r["name"])
+        problems = {p.name: p for p in store.verify()}
+        rows = sorted((_store_row(store, e, problems.get(e.name)) for e in store.entries.values()),
+                      key=lambda r: r["name"])
         kind, extra = "native store", {"info": store.info}
     elif path.is_file() and path.suffix in (".h5", ".hdf5") and formats.detect_format(path) is None:
         seq = read_sequence(path)
@@ -169,7 +193,18 @@ def cmd_info(args) -> int:
                 print(f"note: {r['name']}: {note}")
         if "summary" in extra:
             print(extra["summary"])
-    return 2 if (args.strict and failed) else 0
+        _print_problems(path, [r for r in rows if r.get("status", "ok") != "ok"])
+    if args.strict and failed:
+        return 2
+    return 1 if any(r.get("status", "ok") != "ok" for r in rows) else 0
+
+
+def _print_problems(path: Path, rows: list[dict]) -> None:
+    for r in rows:
+        print(f"{r['status']}: {r['name']}: {r['problem']}")
+    if rows:
+        print(f"{path}: {len(rows)} sequence file(s) missing or damaged; "
+              f"'xionet-sim data verify --repair {path}' regenerates or drops them")
 
 
 # ---- convert -------------------------------------------------------------------------------
@@ -182,10 +217,59 @@ def cmd_convert(args) -> int:
                      options=parse_key_values(args.option), strict=args.strict)
     for s in report.skipped:
         print(f"skipped ({s.kind}): {s.reason if s.kind == 'failed' else s.path + ': ' + s.reason}")
+    if report.repaired:
+        print(f"{args.dst}: {report.repaired} stored file(s) were missing or damaged and were converted again")
     print(f"{args.dst}: wrote {report.written} sequence(s), skipped {report.already_present} already present, "
           f"{len(report.failed)} failed, {len(report.skipped) - len(report.failed)} not recordings; "
           f"store holds {report.sequences}")
     return 0
+
+
+# ---- verify --------------------------------------------------------------------------------
+
+def cmd_verify(args) -> int:
+    store = DatasetStore(args.store)
+    problems = store.verify()
+    actions: list[str] = []
+    if args.repair and problems:
+        actions = _repair(store, problems, progress=not args.no_progress)
+        store = DatasetStore(args.store)
+        left = store.verify()
+    else:
+        left = problems
+    if args.json:
+        print(json.dumps({"path": str(args.store), "sequences": len(store), "problems": [p.to_json() for p in problems],
+                          "actions": actions, "remaining": [p.to_json() for p in left]}, indent=2))
+    else:
+        for p in problems:
+            print(f"{p.kind}: {p.name}: {p.detail}")
+        for a in actions:
+            print(a)
+        state = "intact" if not left else f"{len(left)} missing or damaged"
+        print(f"{args.store}: {len(store)} sequence(s), {len(problems)} problem(s) found, {state}"
+              + ("" if args.repair or not left else "; --repair regenerates or drops them"))
+    return 1 if left else 0
+
+
+def _repair(store: DatasetStore, problems: list[FileProblem], progress: bool) -> list[str]:
+    """Regenerate (a generated store this xionet-sim can run again) or drop the damaged entries."""
+    if store.info.get("generation") is not None:
+        from ..sim.generate import config_from_store, generate
+
+        try:
+            config = config_from_store(store)
+        except XIONetSimError as exc:
+            reason = f"cannot regenerate ({exc}); dropping instead"
+        else:
+            generate(config, progress=progress)
+            return [f"regenerated {p.name}" for p in problems]
+    else:
+        reason = None
+    actions = [reason] if reason else []
+    for p in problems:
+        store.remove(p.name)
+        actions.append(f"dropped {p.name} ({p.kind})")
+    return actions
 
 
 # ---- export --------------------------------------------------------------------------------

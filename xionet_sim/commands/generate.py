@@ -70,12 +70,14 @@ def build_config(args: argparse.Namespace):
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from ..sim.generate import generate
+    from ..sim.generate import generate, last_run
 
     config = build_config(args)
     store = generate(config, progress=not args.no_progress)
-    run = store.info.get("last_run", {})
+    run = last_run(store.root)
     summary = store.summary()
+    for name, detail in sorted(run.get("damaged_files", {}).items()):
+        print(f"damaged: {name}: {detail}; generated again")
     print(f"{store.root}: {run.get('generated', 0)} generated, {run.get('skipped', 0)} skipped, {run.get('failed', 0)} failed; "
           f"{summary['sequences']} sequences, {summary['hours']:.3f} h")
     for split, slot in sorted(summary["by_split"].items()):

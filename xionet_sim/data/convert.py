@@ -8,7 +8,9 @@ declares (TLIO's and RoNIN's lists) wins over the hash when ``honour_declared`` 
 
 Writes are atomic: a new store is built in a temporary folder beside ``dst`` and renamed into
 place when the loop ends; converting into an existing store adds sequences one by one (each
-write atomic) and skips those already there, so an interrupted convert resumes where it stopped.
+write atomic) and skips those already there, so an interrupted convert resumes where it stopped;
+a sequence whose file does not match the manifest's size and sha256 (missing, truncated,
+altered) is not "there": it is converted again and counted in :attr:`ConvertReport.repaired`.
 Recordings that fail are reported in :attr:`ConvertReport.skipped` (see ``formats.reading``) and
 the rest convert; ``strict=True`` aborts on the first one and leaves no new store.
 """
@@ -62,6 +64,7 @@ class FixedSplit:
 class ConvertReport:
     written: int = 0
     already_present: int = 0
+    repaired: int = 0  # written again because the stored file was missing or damaged
     without_ground_truth: int = 0
     skipped: list = field(default_factory=list)  # formats.Skipped
     sequences: int = 0
@@ -108,13 +111,18 @@ def convert(fmt_name: str, src: Path, dst: Path, rate: float = CANONICAL_RATE_HZ
                   "conversions": [conversion], "created_by": "xionet-sim data convert", **(info or {})}
 
     def fill(store: DatasetStore) -> None:
-        todo = [u for u in found.units if overwrite or fmt.sequence_name(u, **options) not in store]
+        damaged = {p.name for p in store.verify()}
+
+        def present(name: str) -> bool:
+            return not overwrite and name in store.entries and name not in damaged
+
+        todo = [u for u in found.units if not present(fmt.sequence_name(u, **options))]
         report.already_present += len(found.units) - len(todo)
         for _, seqs, skipped in formats.read_units(fmt, _progress(todo, progress), strict=strict, **options):
             if skipped is not None:
                 report.skipped.append(skipped)
             for seq in seqs:
-                if seq.name in store and not overwrite:
+                if present(seq.name):
                     report.already_present += 1
                     continue
                 if require_ground_truth and not seq.has_ground_truth:
@@ -126,6 +134,9 @@ def convert(fmt_name: str, src: Path, dst: Path, rate: float = CANONICAL_RATE_HZ
                 out.meta["split"] = chosen
                 store.add(out, chosen)
                 report.written += 1
+                if seq.name in damaged:
+                    report.repaired += 1
+                    damaged.discard(seq.name)
 
     if DatasetStore.is_store(dst):
         store = DatasetStore(dst)

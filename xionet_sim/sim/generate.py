@@ -24,8 +24,13 @@ Rules that make a dataset reproducible:
 * Resuming. The manifest's ``info["generation"]`` records every parameter that affects the
   bytes (platform, duration, IMU preset and its full spec, seed, options, splits, attempts,
   simulator entry point, xionet-sim version) and their fingerprint. A re-run with the same
-  parameters skips every sequence already stored with that fingerprint and may raise the
-  count; different parameters are refused unless ``overwrite``.
+  parameters skips every sequence already stored with that fingerprint whose file still
+  matches the size and sha256 the manifest recorded (a missing, truncated or altered file is
+  generated again, and counted as damaged) and may raise the count; different parameters are
+  refused unless ``overwrite``. The counters of a run go to ``last_run.json`` beside the
+  manifest, never into it: resuming a finished dataset leaves the manifest byte-identical.
+  :func:`config_from_store` rebuilds the config from a store, so ``xionet-sim data verify
+  --repair`` can regenerate what was damaged.
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ import numpy as np
 
 from .. import __version__
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, validate
-from ..data.store import SPLITS, DatasetStore
+from ..data.store import SPLITS, DatasetStore, write_json_atomic
 from ..errors import ConfigError, DataFormatError, SimulationError, StoreError
 from .imu import get_preset
 
@@ -71,6 +76,14 @@ RATE_TOLERANCE_HZ = 0.5
 
 DURATION_TOLERANCE_S = 1.0
 """... and last at least the requested duration minus this."""
+
+MIN_DURATION_S = 2.0
+"""Shortest sequence the generator asks for, s: the pedestrian simulator's floor (its plan needs
+2 s); the quadruped simulators accept less, but a sequence must hold a 1 s network window."""
+
+LAST_RUN = "last_run.json"
+"""File in the store folder with the counters of the latest run (kept out of the manifest, so
+that resuming a finished dataset leaves the manifest byte-identical)."""
 
 GENERATION_KEYS = ("platform", "duration", "imu", "imu_spec", "seed", "options", "splits", "max_attempts",
                    "simulator", "name_prefix", "xionet_sim_version")
@@ -134,10 +147,15 @@ class GenerateConfig:
         where = "generate"
         if self.platform not in SIMULATORS:
             raise ConfigError(f"{where}: field 'platform' is {self.platform!r}; known platforms: {', '.join(sorted(SIMULATORS))}")
-        if not isinstance(self.sequences, int) or self.sequences < 0:
-            raise ConfigError(f"{where}: field 'sequences' must be a non-negative integer, got {self.sequences!r}")
+        if not isinstance(self.sequences, int) or isinstance(self.sequences, bool) or self.sequences < 1:
+            raise ConfigError(f"{where}: field 'sequences' must be an integer >= 1, got {self.sequences!r}")
         if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration > 0):
             raise ConfigError(f"{where}: field 'duration' must be a positive number of seconds, got {self.duration!r}")
+        if self.duration < MIN_DURATION_S:
+            raise ConfigError(f"{where}: field 'duration' is {self.duration:g} s; the simulators need at least "
+                              f"{MIN_DURATION_S:g} s per sequence")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ConfigError(f"{where}: field 'seed' must be a non-negative integer, got {self.seed!r}")
         if not isinstance(self.workers, int) or self.workers < 1:
             raise ConfigError(f"{where}: field 'workers' must be an integer >= 1, got {self.workers!r}")
         if self.backend not in ("process", "ray"):
@@ -267,27 +285,26 @@ def _check_output(seq, task: Task) -> ImuSequence:
 
 def generate(config: GenerateConfig, progress: bool = True) -> DatasetStore:
     """Generate ``config.sequences`` sequences into ``config.out``; skip those already there."""
-    config.check()
-    params = generation_params(config)
-    fp = fingerprint(params)
+    params, fp = check_config(config)
     entry = SIMULATORS[config.platform]
-    load_simulator(entry)  # fail fast, in this process, on a missing simulator
-    checker = getattr(importlib.import_module(entry.partition(":")[0]), "check_options", None)
-    if callable(checker):
-        checker(config.platform, dict(config.options))
     fresh = not DatasetStore.is_store(config.out)
     store = _open_store(Path(config.out), params, fp, config.overwrite)
 
     names = [sequence_name(config.prefix, i) for i in range(config.sequences)]
+    # the manifest is trusted only as far as the files agree with it: a stored sequence whose
+    # file is missing, truncated or altered is generated again
+    stored = [n for n in names if n in store.entries and store.entries[n].source.get("generation") == fp]
+    damaged = {n: problem.detail for n in stored if (problem := store.check(n)) is not None}
+    keep = set(stored) - set(damaged)
     todo = [
         Task(i, n, config.platform, entry, float(config.duration), int(config.seed), config.imu_name, dict(config.options), config.max_attempts)
         for i, n in enumerate(names)
-        if not (n in store and store.entries[n].source.get("generation") == fp)
+        if n not in keep
     ]
     failed = dict(store.info.get("failed", {}))
     for t in todo:
         failed.pop(t.name, None)
-    counts = {"generated": 0, "skipped": config.sequences - len(todo), "failed": 0}
+    counts = {"generated": 0, "skipped": len(keep), "failed": 0, "damaged": len(damaged)}
 
     bar = _progress(config, len(todo), counts["skipped"], progress)
 
@@ -331,12 +348,70 @@ def generate(config: GenerateConfig, progress: bool = True) -> DatasetStore:
     store.set_info(
         failed=dict(sorted(failed.items())),
         generation={**params, "fingerprint": fp, "sequences": max(config.sequences, int(store.info.get("generation", {}).get("sequences", 0)))},
-        last_run={"workers": config.workers, "backend": config.backend, **counts, "versions": _versions()},
     )
+    write_json_atomic(store.root / LAST_RUN, {"workers": config.workers, "backend": config.backend, **counts,
+                                              "damaged_files": damaged, "versions": _versions()})
     return store
 
 
+def last_run(root: str | Path) -> dict:
+    """The counters of the latest :func:`generate` into ``root`` (generated, skipped, failed,
+    damaged: stored files that did not match the manifest and were generated again)."""
+    path = Path(root) / LAST_RUN
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as exc:
+        raise StoreError(f"{path}: unreadable run record ({exc})") from None
+    return data if isinstance(data, dict) else {}
+
+
+def check_config(config: GenerateConfig) -> tuple[dict[str, Any], str]:
+    """Every check that needs no simulation (fields, IMU preset, simulator, its options);
+    returns the generation parameters and their fingerprint."""
+    config.check()
+    params = generation_params(config)
+    entry = SIMULATORS[config.platform]
+    load_simulator(entry)  # fail fast, in this process, on a missing simulator
+    checker = getattr(importlib.import_module(entry.partition(":")[0]), "check_options", None)
+    if callable(checker):
+        checker(config.platform, dict(config.options))
+    return params, fingerprint(params)
+
+
+def config_from_store(store: DatasetStore) -> GenerateConfig:
+    """The :class:`GenerateConfig` that made ``store`` (from ``info["generation"]``), for
+    regenerating damaged or missing sequences. StoreError when the store was not generated or
+    its parameters cannot be run here (another simulator registered, another version)."""
+    where = f"{store.root}/manifest.json"
+    g = store.info.get("generation")
+    if not isinstance(g, dict):
+        raise StoreError(f"{where}: field 'info.generation' missing: not made by 'xionet-sim generate'")
+    missing = [k for k in (*GENERATION_KEYS, "sequences", "fingerprint") if k not in g]
+    if missing:
+        raise StoreError(f"{where}: field 'info.generation' lacks {', '.join(missing)}")
+    if SIMULATORS.get(g["platform"]) != g["simulator"]:
+        raise StoreError(f"{where}: field 'info.generation.simulator' is {g['simulator']!r}; platform "
+                         f"{g['platform']!r} runs {SIMULATORS.get(g['platform'])!r} here")
+    try:
+        config = GenerateConfig(platform=g["platform"], sequences=int(g["sequences"]), duration=float(g["duration"]),
+                                imu=g["imu"], seed=int(g["seed"]), out=str(store.root), splits=tuple(g["splits"]),
+                                options=dict(g["options"]), max_attempts=int(g["max_attempts"]),
+                                name_prefix=g["name_prefix"])
+        _, fp = check_config(config)
+    except (TypeError, ValueError, ConfigError) as exc:
+        raise StoreError(f"{where}: field 'info.generation' cannot be run here ({exc})") from None
+    if fp != g["fingerprint"]:
+        diffs = [k for k in GENERATION_KEYS if generation_params(config).get(k) != g.get(k)]
+        raise StoreError(f"{where}: field 'info.generation' differs from what this xionet-sim would run "
+                         f"({', '.join(diffs) or 'fingerprint'})")
+    return config
+
+
 def _open_store(root: Path, params: dict, fp: str, overwrite: bool) -> DatasetStore:
+    if not DatasetStore.is_store(root) and root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise StoreError(f"{root}: exists and is not a dataset store (no manifest.json); choose a new or empty --out")
     if DatasetStore.is_store(root):
         store = DatasetStore(root)
         old = store.info.get("generation")
@@ -359,6 +434,7 @@ def _clear_store(store: DatasetStore) -> None:
     for entry in store.entries.values():
         (store.root / entry.file).unlink(missing_ok=True)
     (store.root / "manifest.json").unlink()
+    (store.root / LAST_RUN).unlink(missing_ok=True)
     seq_dir = store.root / "sequences"
     if seq_dir.is_dir() and not any(seq_dir.iterdir()):
         shutil.rmtree(seq_dir)
