@@ -3,12 +3,15 @@
 Motion: the sensor drives a circle of radius ``radius`` at constant speed, yaw following the
 velocity, at a 1000 Hz physics rate; its ideal IMU goes through the real :class:`ImuModel`.
 Options: ``radius`` (m), ``speed`` (m/s), ``fall_below`` (an attempt whose seed modulo 4 is
-below this "falls"), ``nan_gyro`` (return a gyro with a NaN, unvalidated: a broken simulator). Each call appends its seed to the file named by $XIONET_FAKE_SIM_LOG.
+below this "falls"), ``nan_gyro`` (return a gyro with a NaN, unvalidated: a broken simulator),
+``sleep_s`` (wall-clock seconds each call takes: a slow simulator, for lifecycle tests). Each
+call appends its seed to the file named by $XIONET_FAKE_SIM_LOG.
 """
 
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 
@@ -17,7 +20,7 @@ from xionet_sim.errors import ConfigError, SimulationError
 from xionet_sim.sim.imu import ImuModel, get_preset
 
 ENTRY_POINT = "helpers_fakesim:simulate_sequence"
-KNOWN_OPTIONS = {"radius", "speed", "fall_below", "nan_gyro"}
+KNOWN_OPTIONS = {"radius", "speed", "fall_below", "nan_gyro", "sleep_s"}
 PHYSICS_HZ = 1000.0
 
 
@@ -33,6 +36,7 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str, optio
     if log:
         with open(log, "a") as f:
             f.write(f"{seed}\n")
+    time.sleep(float(options.get("sleep_s", 0.0)))
     if seed % 4 < int(options.get("fall_below", 0)):
         raise SimulationError(f"fake fall (seed {seed})")
     rng = np.random.default_rng(seed)

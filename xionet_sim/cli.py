@@ -3,6 +3,8 @@
 Each subcommand lives in ``xionet_sim/commands/<name>.py`` and exposes
 ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``. Errors that
 users can cause are :class:`~xionet_sim.errors.XIONetSimError`: printed on one line, exit 2.
+Signals follow :mod:`xionet_sim.lifecycle`: Ctrl-C exits 130, SIGTERM/SIGHUP 128 + signal,
+after clean-up; a second one during clean-up exits at once.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import argparse
 import importlib
 import sys
 
-from . import __version__
+from . import __version__, lifecycle
 from .errors import XIONetSimError
 
 COMMAND_MODULES = (
@@ -47,13 +49,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with lifecycle.supervised():
+            return int(args.func(args) or 0)
     except XIONetSimError as exc:
         print(f"xionet-sim {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"xionet-sim {args.command}: interrupted", file=sys.stderr)
         return 130
+    except lifecycle.Terminated as exc:
+        print(f"xionet-sim {args.command}: {exc}", file=sys.stderr)
+        return 128 + exc.signum
 
 
 if __name__ == "__main__":

@@ -31,6 +31,8 @@ Rules that make a dataset reproducible:
   manifest, never into it: resuming a finished dataset leaves the manifest byte-identical.
   :func:`config_from_store` rebuilds the config from a store, so ``xionet-sim data verify
   --repair`` can regenerate what was damaged.
+* Workers follow :mod:`xionet_sim.lifecycle`: they die with the parent, a signal to the
+  parent terminates them, and a second Ctrl-C exits at once.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ import importlib
 import json
 import math
 import multiprocessing
+import os
 import shutil
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -51,7 +54,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, lifecycle
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, validate
 from ..data.store import SPLITS, DatasetStore, write_json_atomic
 from ..errors import ConfigError, DataFormatError, SimulationError, StoreError
@@ -476,22 +479,30 @@ def _run(tasks: list[Task], config: GenerateConfig, accept: Callable[[Outcome], 
 
 
 def _run_processes(tasks: list[Task], workers: int, accept: Callable[[Outcome], None]) -> None:
-    """A spawn-context pool (fork is unsafe once MuJoCo or OpenGL state exists); at most 2x workers in flight."""
+    """A spawn-context pool (fork is unsafe once MuJoCo or OpenGL state exists); at most 2x workers in flight.
+
+    Lifecycle (:mod:`xionet_sim.lifecycle`): workers are started with SIGINT blocked and ignore
+    it, die with this process, and are terminated (not waited for) when anything, a signal
+    included, stops the loop; a second signal during that exits at once.
+    """
     ctx = multiprocessing.get_context("spawn")
     queue = list(reversed(tasks))
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
-        pending = set()
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
+                               initializer=lifecycle.worker_init, initargs=(os.getpid(),))
+    pending: set = set()
+    with lifecycle.supervised(kill=lambda: lifecycle.kill_pool(pool)):
         try:
             while queue or pending:
                 while queue and len(pending) < 2 * workers:
-                    pending.add(pool.submit(run_task, queue.pop()))
+                    with lifecycle.spawning():  # submit may start a worker process
+                        pending.add(pool.submit(run_task, queue.pop()))
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
                     accept(fut.result())
         except BaseException:
-            for fut in pending:
-                fut.cancel()
+            lifecycle.stop_pool(pool)
             raise
+        pool.shutdown(wait=True)
 
 
 def _run_ray(tasks: list[Task], workers: int, accept: Callable[[Outcome], None]) -> None:

@@ -36,6 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from .. import lifecycle
 from ..config import to_dict
 from ..data.store import atomic_path, write_json_atomic
 from ..errors import ConfigError, TrainingError
@@ -240,7 +241,8 @@ def _to(batch: dict, device: torch.device) -> dict:
 def _loader(ds, sampler, config: TrainConfig, epoch: int) -> DataLoader:
     g = torch.Generator().manual_seed(epoch_seed(config.seed, epoch, 2))  # worker base seeds
     return DataLoader(ds, batch_size=config.batch_size, sampler=sampler, num_workers=config.num_workers,
-                      generator=g, pin_memory=False, drop_last=False)
+                      generator=g, pin_memory=False, drop_last=False,
+                      worker_init_fn=lifecycle.torch_worker_init if config.num_workers > 0 else None)
 
 
 def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
@@ -250,6 +252,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, progre
     ``datasets`` = ``(train, val)`` bypasses ``config.data`` (programmatic use and tests); items
     must be the WindowDataset dicts. ``resume=True`` continues from ``out_dir/last.pt`` if it
     exists (else starts afresh); without it an existing ``last.pt`` is an error, never overwritten.
+    DataLoader workers (``num_workers`` > 0) follow :mod:`xionet_sim.lifecycle`.
     """
     out_dir = Path(out_dir)
     device = _resolve_device(config.device)
