@@ -235,9 +235,11 @@ def rerender(out: str | Path) -> list[Path]:
     if not path.is_file():
         raise BenchmarkError(f"{path}: no such file (run 'xionet-sim bench' first)")
     try:
-        results = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise BenchmarkError(f"{path}: not valid JSON ({exc})") from None
+        results = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BenchmarkError(f"{path}: not valid UTF-8 JSON ({exc})") from None
+    if not isinstance(results, dict):
+        raise BenchmarkError(f"{path}: expected a JSON object, got {type(results).__name__}")
     for required in ("suite", "rows", "machine"):
         if required not in results:
             raise BenchmarkError(f"{path}: field '{required}' missing")

@@ -51,7 +51,7 @@ def read_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> dic
     try:
         payload = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # noqa: BLE001 -- torch raises many types for corrupt or foreign files
-        raise ModelError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+        raise ModelError(f"{path}: not a readable checkpoint ({_one_line(exc)})") from None
     missing = [k for k in REBUILD_KEYS if k not in payload] if isinstance(payload, dict) else list(REBUILD_KEYS)
     if missing:
         raise ModelError(f"{path}: field(s) {missing} missing: not an xionet-sim checkpoint")
@@ -71,7 +71,14 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
         model.load_state_dict(payload["state_dict"])
     except RuntimeError as exc:
         raise ModelError(f"{path}: field 'state_dict' does not match model '{payload['model']}' "
-                         f"preset '{payload['preset']}' ({exc})") from None
+                         f"preset '{payload['preset']}' ({_one_line(exc)})") from None
     model.to(device).eval()
     meta = {k: v for k, v in payload.items() if k != "state_dict"}
     return model, meta
+
+
+def _one_line(exc: BaseException, limit: int = 200) -> str:
+    """``Type: message`` on one line, shortened: torch's own texts run to many lines."""
+    words = " ".join(str(exc).split())
+    text = f"{type(exc).__name__}: {words}" if words else type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."

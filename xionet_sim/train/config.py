@@ -105,6 +105,7 @@ class TrainConfig:
             (self.device in DEVICES, "device", f"one of {DEVICES}"),
             (self.optimizer == "adam", "optimizer", "'adam'"),
             (self.lr > 0, "lr", "> 0"),
+            (isinstance(self.seed, int) and self.seed >= 0, "seed", "a non-negative integer"),
             (self.batch_size >= 1, "batch_size", ">= 1"),
             (self.epochs >= 1, "epochs", ">= 1"),
             (self.window_stride >= 1, "window_stride", ">= 1"),

@@ -250,8 +250,9 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, progre
     """Train ``config.model`` and write ``last.pt``, ``best.pt``, ``history.csv/json`` to ``out_dir``.
 
     ``datasets`` = ``(train, val)`` bypasses ``config.data`` (programmatic use and tests); items
-    must be the WindowDataset dicts. ``resume=True`` continues from ``out_dir/last.pt`` if it
-    exists (else starts afresh); without it an existing ``last.pt`` is an error, never overwritten.
+    must be the WindowDataset dicts. ``resume=True`` continues from ``out_dir/last.pt`` and is
+    an error when there is none (a mistyped ``--out`` must not start a new run in place of the
+    resumed one); without it an existing ``last.pt`` is an error, never overwritten.
     DataLoader workers (``num_workers`` > 0) follow :mod:`xionet_sim.lifecycle`.
     """
     out_dir = Path(out_dir)
@@ -273,6 +274,9 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
     last_path, best_path = out_dir / LAST, out_dir / BEST
     if last_path.exists() and not resume:
         raise TrainingError(f"{last_path}: a run exists in {out_dir}; pass --resume to continue it or choose another --out")
+    if resume and not last_path.is_file():
+        raise TrainingError(f"{last_path}: no checkpoint to resume in {out_dir}; check --out, or leave out --resume "
+                            "to start a new run")
 
     entry = registry.get(config.model)
     task = entry.kind if config.task == "auto" else config.task
@@ -318,7 +322,7 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
 
     state = {"epoch": -1, "best_val_loss": math.inf, "best_epoch": -1, "bad_epochs": 0, "history": [],
              "stopped_early": False}
-    if resume and last_path.exists():
+    if resume:
         ck = read_checkpoint(last_path, device)
         _check_resumable(ck, config, last_path)
         unwrap(model).load_state_dict(ck["state_dict"])

@@ -90,9 +90,11 @@ def read_sequence(seq_dir) -> ImuSequence:
     meta = {}
     if meta_path.is_file():
         try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise DataFormatError(meta_path, None, f"not valid JSON ({exc})") from None
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise DataFormatError(meta_path, None, f"not valid UTF-8 JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise DataFormatError(meta_path, None, f"expected a JSON object, got {type(meta).__name__}")
     q_mount = np.asarray(meta.get("phone_in_body_q", [1.0, 0.0, 0.0, 0.0]), dtype=float)
     p_mount = np.asarray(meta.get("phone_in_body_p", [0.0, 0.0, 0.0]), dtype=float)
     if q_mount.shape != (4,) or abs(np.linalg.norm(q_mount) - 1.0) > 1e-3:

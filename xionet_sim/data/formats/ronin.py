@@ -134,7 +134,9 @@ def read(path, use_start_frame: bool = True, **options) -> list[ImuSequence]:
 
 def _load_info(path: Path) -> dict:
     try:
-        info = json.loads(path.read_text())
+        info = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(path, None, f"not UTF-8 text (byte {exc.start}): not a RoNIN info.json") from None
     except (OSError, json.JSONDecodeError) as exc:
         raise DataFormatError(path, None, f"not readable JSON ({exc})") from None
     if not isinstance(info, dict):

@@ -130,12 +130,22 @@ def read(path, platform: str = "pedestrian", **options) -> list[ImuSequence]:
     return out
 
 
+def _read_description(path: Path) -> dict:
+    try:
+        desc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # ValueError: bad JSON or not UTF-8
+        raise DataFormatError(path, None, f"not readable JSON ({exc})") from None
+    if not isinstance(desc, dict):
+        raise DataFormatError(path, None, f"expected a JSON object, got {type(desc).__name__}")
+    return desc
+
+
 def _read_calibration(path: Path) -> dict | None:
     if not path.is_file():
         return None
     try:
-        calib = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        calib = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # ValueError: bad JSON or not UTF-8
         raise DataFormatError(path, None, f"not readable JSON ({exc})") from None
     out = {}
     for sensor in ("Accelerometer", "Gyroscope"):
@@ -175,7 +185,7 @@ def read_sequence(seq_dir, platform: str = "pedestrian") -> ImuSequence:
     accel = R_inv.apply(data[:, 4:7])
     calib = _read_calibration(seq_dir / CALIBRATION)
     desc_path = seq_dir / DESCRIPTION
-    desc = json.loads(desc_path.read_text()) if desc_path.is_file() else {}
+    desc = _read_description(desc_path) if desc_path.is_file() else {}
     seq = ImuSequence(
         name=seq_dir.name, t=t, gyro=gyro, accel=accel, platform=platform,
         gt_p=data[:, 11:14], gt_q=q, gt_v=data[:, 14:17],
