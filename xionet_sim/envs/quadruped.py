@@ -4,7 +4,8 @@ Action: the commanded (vx, vy, yaw rate) in the trunk frame (m/s, m/s, rad/s), b
 robot's command limits (``GaitDefaults``: Go2 vx in [-0.8, 1.5], |vy| <= 0.5, |yaw| <= 1.5;
 ANYmal vx in [-0.6, 1.2], |vy| <= 0.3, |yaw| <= 1.0). The gait controller rate-limits it.
 With ``scenario`` set, the command comes from that seeded schedule and the action is ignored
-(passive data collection through the Gymnasium API).
+(passive data collection through the Gymnasium API). An action that is not 3 finite numbers
+raises ConfigError either way (the message names the shape or the non-finite component).
 
 Observation: the IMU samples of the last ``control_dt`` seconds, shape ``(control_dt * 200, 6)``
 float32, channels gyro x, y, z (rad/s) then accel x, y, z (m/s^2), sensor frame. Every preset
@@ -48,6 +49,25 @@ from ..sim.scenarios import CommandLimits, make_schedule
 OBS_RATE_HZ = 200.0
 RENDER_SIZE = (240, 320)
 """Height and width of rendered frames, pixels."""
+
+
+def _checked_action(action) -> np.ndarray:
+    """The action as 3 float64s, or ConfigError naming what is wrong (shape, type, NaN/Inf).
+
+    Validated whether or not a scenario overrides it, as Pedestrian-v0 does: a NaN from a
+    policy is a bug to report, not a command to clip.
+    """
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"action: expected [vx, vy, yaw_rate] (3 finite numbers), got {action!r}") from None
+    if a.size != 3:
+        raise ConfigError(f"action: expected shape (3,) = [vx, vy, yaw_rate], got shape {a.shape}")
+    a = a.reshape(3)
+    if not np.all(np.isfinite(a)):
+        bad = [name for name, v in zip(("vx", "vy", "yaw_rate"), a) if not np.isfinite(v)]
+        raise ConfigError(f"action: non-finite {', '.join(bad)} in {a.tolist()}; expected 3 finite numbers")
+    return a
 
 
 class QuadrupedEnv(gym.Env):
@@ -115,7 +135,7 @@ class QuadrupedEnv(gym.Env):
     def step(self, action):
         if self.sim is None:
             raise SimulationError("QuadrupedEnv.step called before reset")
-        action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
+        action = np.clip(_checked_action(action), self.action_space.low, self.action_space.high)
         if self.schedule is not None:
             action = np.asarray(self.schedule(self.t), dtype=np.float64)
         try:
