@@ -17,6 +17,7 @@ def tiny_suite(**changes) -> Suite:
         "description": "harness test",
         "sim": [SimDataset("sim-ped", "pedestrian", sequences=6, duration=15.0, imu="phone", seed=5)],
         "real": [RealDataset("absent", "tyrex", "/nonexistent/tyrex")],
+        "expert": ModelSpec("xionet", "cpu"),
         "baselines": [ModelSpec("ronin_resnet", "cpu", loss="mse", label="RoNIN-ResNet")],
         "training": Training(epochs=1, max_windows_per_epoch=128, max_val_windows=64, batch_size=32, lr=1e-3,
                              stride=20, random_yaw=False, device="cpu"),

@@ -2,15 +2,23 @@
 
 A suite is a TOML file (``benchmarks/suites/*.toml``) parsed into :class:`Suite`. Every field has
 its default here, documented once; unknown keys are errors naming the file and the field.
+
+A suite is validated whole when it is built (:meth:`Suite.validate`), before any data is made
+or any model trained: every model name, preset, loss and override, the classifier preset,
+every simulated dataset as the generator would check it (platform, IMU preset, sequence
+count, duration, seed, simulator options), every real dataset's format and role, dataset
+names, the training budget, the EKF overrides and the experiments. There is no default
+expert: a suite without ``[expert]`` is an error.
 """
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import load_toml
-from ..errors import BenchmarkError
+from ..errors import BenchmarkError, XIONetSimError
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SUITE_DIR = REPO_ROOT / "benchmarks" / "suites"
@@ -144,7 +152,7 @@ class Suite:
         sim: simulated datasets.
         real: real datasets.
         classifier_preset: preset of the platform classifier.
-        expert: the X-IONet expert (one trained per platform).
+        expert: the X-IONet expert (one trained per platform); required.
         baselines: single models trained on all platforms together, scored with the same EKF.
         training: the shared training budget.
         ekf: overrides of :class:`~xionet_sim.filter.ekf.EkfConfig` fields.
@@ -158,7 +166,7 @@ class Suite:
     sim: list[SimDataset] = field(default_factory=list)
     real: list[RealDataset] = field(default_factory=list)
     classifier_preset: str = "cpu"
-    expert: ModelSpec = field(default_factory=lambda: ModelSpec("xionet"))
+    expert: ModelSpec | None = None
     baselines: list[ModelSpec] = field(default_factory=list)
     training: Training = field(default_factory=Training)
     ekf: dict = field(default_factory=dict)
@@ -166,12 +174,134 @@ class Suite:
     rte_window_s: float = 60.0
 
     def __post_init__(self):
-        known = {"no_dual", "no_hier", "no_ekf", "mse"}
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise BenchmarkError naming the table and field of the first problem (see the module doc)."""
+        where = f"suite {self.name}"
+        known = set(ABLATION_OVERRIDES)
         bad = sorted(set(self.experiments.ablations) - known)
         if bad:
-            raise BenchmarkError(f"suite {self.name}: unknown ablation(s) {bad}; known: {sorted(known)}")
-        if not self.sim and not self.real:
-            raise BenchmarkError(f"suite {self.name}: no datasets")
+            raise BenchmarkError(f"{where}: [experiments] field 'ablations': unknown ablation(s) {bad}; known: {sorted(known)}")
+        if self.experiments.max_test_sequences < 0:
+            raise BenchmarkError(f"{where}: [experiments] field 'max_test_sequences' must be >= 0")
+        if not self.sim:
+            raise BenchmarkError(f"{where}: no [[sim]] dataset: the classifier and the experts train on simulated data")
+        if self.expert is None:
+            raise BenchmarkError(f"{where}: table [expert] missing: name the expert model, e.g. [expert] model = \"xionet\"")
+        if not (self.rte_window_s > 0):
+            raise BenchmarkError(f"{where}: field 'rte_window_s' must be > 0, got {self.rte_window_s!r}")
+        _check_model(where, "[expert]", self.expert)
+        ablation_overrides = {k: v for a in self.experiments.ablations for k, v in ABLATION_OVERRIDES[a].items()}
+        _check_overrides(where, "[experiments] ablations", self.expert.model, ablation_overrides)
+        if self.experiments.loss_coverage:
+            _check_model(where, "[expert] (with [experiments] loss_coverage)",
+                         ModelSpec(self.expert.model, self.expert.preset, loss="tlio_nll"))
+        _check_model(where, "classifier_preset", ModelSpec("classifier", self.classifier_preset, loss="cross_entropy"),
+                     kind="classifier")
+        for i, b in enumerate(self.baselines):
+            _check_model(where, f"[[baselines]] {i} ({b.title})", b)
+        titles = [b.title for b in self.baselines]
+        dup = sorted({t for t in titles if titles.count(t) > 1})
+        if dup:
+            raise BenchmarkError(f"{where}: [[baselines]] label(s) {dup} used twice; set 'label' to tell them apart")
+        names = [d.name for d in self.sim] + [d.name for d in self.real]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise BenchmarkError(f"{where}: dataset name(s) {dup} used twice")
+        for ds in self.sim:
+            _check_sim(where, ds)
+        for rd in self.real:
+            _check_real(where, rd)
+        _check_training(where, self.training)
+        _check_ekf(where, self.ekf)
+
+
+ABLATION_OVERRIDES: dict[str, dict] = {"no_dual": {"dual_stage": False}, "no_hier": {"hierarchical": False},
+                                       "no_ekf": {}, "mse": {}}
+"""Ablation name -> the expert overrides it trains with (checked against the expert's factory)."""
+
+
+def _check_model(where: str, table: str, spec: ModelSpec, kind: str = "regressor") -> None:
+    from ..models import losses, registry
+
+    try:
+        entry = registry.get(spec.model)
+        registry.preset_kwargs(spec.model, spec.preset)
+    except XIONetSimError as exc:
+        raise BenchmarkError(f"{where}: {table} field 'model'/'preset': {exc}") from None
+    if entry.kind != kind:
+        raise BenchmarkError(f"{where}: {table} field 'model': '{spec.model}' is a {entry.kind}, expected a {kind}")
+    if kind == "regressor":
+        try:
+            losses.get_loss(spec.loss)
+        except XIONetSimError as exc:
+            raise BenchmarkError(f"{where}: {table} field 'loss': {exc}") from None
+        if spec.loss in losses.NEEDS_COVARIANCE and not entry.has_covariance:
+            raise BenchmarkError(f"{where}: {table} field 'loss' is '{spec.loss}' but model '{spec.model}' has no "
+                                 "covariance head (use 'mse')")
+    _check_overrides(where, f"{table} field 'overrides'", spec.model, spec.overrides)
+
+
+def _check_overrides(where: str, what: str, model: str, overrides: dict) -> None:
+    if not overrides:
+        return
+    from ..models import registry
+
+    try:
+        params = inspect.signature(registry.get(model).factory).parameters
+    except (TypeError, ValueError):
+        return  # a factory without a signature: the trainer will tell
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return
+    unknown = sorted(set(overrides) - set(params))
+    if unknown:
+        raise BenchmarkError(f"{where}: {what}: model '{model}' takes no argument(s) {unknown}; "
+                             f"it takes {sorted(params)}")
+
+
+def _check_sim(where: str, ds: SimDataset) -> None:
+    from ..sim.generate import GenerateConfig, check_config
+
+    cfg = GenerateConfig(platform=ds.platform, sequences=ds.sequences, duration=ds.duration, imu=ds.imu, seed=ds.seed,
+                         options=dict(ds.options), out="<suite>")
+    try:
+        check_config(cfg)
+    except XIONetSimError as exc:
+        raise BenchmarkError(f"{where}: [[sim]] '{ds.name}': {exc}") from None
+
+
+def _check_real(where: str, rd: RealDataset) -> None:
+    from ..data import formats
+
+    if rd.format not in formats.names():
+        raise BenchmarkError(f"{where}: [[real]] '{rd.name}' field 'format': unknown format {rd.format!r}; "
+                             f"known: {', '.join(formats.names())}")
+    if rd.role not in ("test", "train"):
+        raise BenchmarkError(f"{where}: [[real]] '{rd.name}' field 'role' is {rd.role!r}, expected 'test' or 'train'")
+
+
+def _check_training(where: str, t: Training) -> None:
+    from ..train.config import TrainConfig
+
+    if t.device not in ("auto", "cpu", "cuda"):
+        raise BenchmarkError(f"{where}: [training] field 'device' is {t.device!r}, expected auto, cpu or cuda")
+    try:
+        TrainConfig(epochs=t.epochs, max_windows_per_epoch=t.max_windows_per_epoch, max_val_windows=t.max_val_windows,
+                    batch_size=t.batch_size, lr=t.lr, window_stride=t.stride, patience=t.patience,
+                    num_workers=t.num_workers)
+    except XIONetSimError as exc:
+        raise BenchmarkError(f"{where}: [training]: {str(exc).replace('train config: ', '')}") from None
+
+
+def _check_ekf(where: str, ekf: dict) -> None:
+    from ..config import from_dict
+    from ..filter.ekf import EkfConfig
+
+    try:
+        from_dict(EkfConfig, dict(ekf), f"{where}: [ekf]")
+    except XIONetSimError as exc:
+        raise BenchmarkError(str(exc)) from None
 
 
 def find_suite(name_or_path: str) -> Path:
@@ -187,4 +317,9 @@ def find_suite(name_or_path: str) -> Path:
 
 
 def load_suite(name_or_path: str) -> Suite:
-    return load_toml(Suite, find_suite(name_or_path))
+    """Find, parse and validate a suite (errors name the file)."""
+    path = find_suite(name_or_path)
+    try:
+        return load_toml(Suite, path)
+    except BenchmarkError as exc:
+        raise BenchmarkError(f"{path}: {exc}") from None

@@ -336,3 +336,8 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "pho
     except ValueError as exc:
         raise SimulationError(f"pedestrian seed {seed}: resampling failed: {exc}") from exc
     return validate(out, where=f"simulated pedestrian seed {seed}")
+
+
+def check_options(platform: str, options: dict) -> None:
+    """Validate ``options`` before any simulation (the generator's hook; raises ConfigError)."""
+    PedestrianOptions.from_dict(options)

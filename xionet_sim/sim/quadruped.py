@@ -657,6 +657,23 @@ class SimOptions:
     name: str | None = None
 
 
+def check_options(platform: str, options: dict) -> SimOptions:
+    """The options as :class:`SimOptions`, or ConfigError naming the bad field (the generator
+    calls this before any simulation, and benchmark suites when they are loaded)."""
+    from ..config import from_dict
+    from .robots import TERRAINS
+    from .scenarios import list_families
+
+    get_robot(platform)
+    opts = from_dict(SimOptions, dict(options or {}), "simulate_sequence options")
+    choices = {"scenario": list_families(), "terrain": (*TERRAINS, "random"), "gait": (*GAITS, "random"),
+               "mount": QuadrupedPhysics.MOUNTS}
+    for key, allowed in choices.items():
+        if getattr(opts, key) not in allowed:
+            raise ConfigError(f"options: field '{key}' is {getattr(opts, key)!r}, expected one of {', '.join(allowed)}")
+    return opts
+
+
 def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mems", options: dict | None = None) -> ImuSequence:
     """One validated 200 Hz quadruped sequence (the generator's entry point).
 
