@@ -296,6 +296,27 @@ def test_ctrl_c_during_worker_start_up_prints_no_worker_traceback(tmp_path):
         _kill_all(proc, family)
 
 
+def test_a_signal_while_workers_start_is_raised_once_they_have_started():
+    """Python runs handlers in the main thread even when another thread took the signal: a
+    KeyboardInterrupt in the middle of starting a worker would leave it reading half its
+    start-up data (an EOFError traceback from the worker)."""
+    import threading
+
+    from xionet_sim import lifecycle
+
+    other = threading.Thread(target=time.sleep, args=(2.0,))
+    other.start()
+    steps = []
+    with pytest.raises(KeyboardInterrupt), lifecycle.supervised(), lifecycle.spawning():
+        signal.pthread_kill(other.ident, signal.SIGINT)
+        deadline = time.monotonic() + 10
+        while lifecycle._Held.signum is None and time.monotonic() < deadline:
+            steps.append(1)  # bytecode boundaries: the main thread's handler runs in this loop
+        steps.append("started")
+    assert steps[-1] == "started" and lifecycle._Held.signum is None
+    other.join()
+
+
 def test_second_ctrl_c_exits_at_once():
     script = ("import time\nfrom xionet_sim import lifecycle\nwith lifecycle.supervised():\n"
               "    try:\n        print('ready', flush=True); time.sleep(60)\n"

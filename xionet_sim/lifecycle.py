@@ -9,8 +9,10 @@ The parent owns interruption; workers never outlive it:
   registered with the block (SIGKILL) and exits at once (``os._exit``, status 128 + signal).
 * Start-up, :func:`spawning`: SIGINT is blocked in the calling thread while worker processes
   are created. Children inherit the mask, so a Ctrl-C that lands while they import (before
-  any of their code can react) reaches only the parent; a SIGINT meant for the parent stays
-  pending and is delivered when the block ends, not lost.
+  any of their code can react) reaches only the parent. In the parent, a supervised signal
+  arriving meanwhile (another thread may take it: Python runs handlers in the main thread
+  whatever its mask) is held until the block ends and then raised, so a worker is never
+  left half-started with its start-up data unsent.
 * Worker side, :func:`worker_init` (the pool's initializer / ``worker_init_fn``): SIGINT is
   ignored (the parent decides), the kernel is asked to SIGKILL the worker when its parent
   dies (Linux ``prctl(PR_SET_PDEATHSIG)``), and a daemon thread polls ``os.getppid()`` as a
@@ -88,21 +90,39 @@ def torch_worker_init(worker_id: int) -> None:
 
 # ---- parent side ------------------------------------------------------------------------------
 
+class _Held:
+    """Signals held by supervised handlers while workers are being started (main thread only)."""
+
+    depth = 0
+    signum: int | None = None
+
+
 @contextlib.contextmanager
 def spawning() -> Iterator[None]:
-    """Block SIGINT in this thread while worker processes are started (see the module doc)."""
-    if not hasattr(signal, "pthread_sigmask"):
+    """Start worker processes inside this block (see the module doc): SIGINT blocked in this
+    thread, so the children start with it blocked; supervised signals held until the end."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    # the resource tracker's own start-up unblocks SIGINT when it ends: start it first
-    from multiprocessing import resource_tracker
+    masked = hasattr(signal, "pthread_sigmask")
+    if masked:
+        # the resource tracker's own start-up unblocks SIGINT when it ends: start it first
+        from multiprocessing import resource_tracker
 
-    resource_tracker.ensure_running()
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        resource_tracker.ensure_running()
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    _Held.depth += 1
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if masked:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _Held.depth -= 1
+        if _Held.depth == 0 and _Held.signum is not None:
+            signum, _Held.signum = _Held.signum, None
+            handler = signal.getsignal(signum)
+            if callable(handler):
+                handler(signum, None)  # raises now that no worker is half-started
 
 
 class _Supervisor:
@@ -116,6 +136,9 @@ class _Supervisor:
                 with contextlib.suppress(BaseException):
                     self.kill()
             os._exit(128 + signum)
+        if _Held.depth:
+            _Held.signum = _Held.signum or signum  # raised when the workers have started
+            return
         self.fired = True
         if signum == signal.SIGINT:
             raise KeyboardInterrupt
