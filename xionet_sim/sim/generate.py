@@ -510,10 +510,17 @@ def _run_ray(tasks: list[Task], workers: int, accept: Callable[[Outcome], None])
         import ray
     except ModuleNotFoundError:
         raise ConfigError("generate: field 'backend' is 'ray' but ray is not installed; install the optional extra: pip install 'xionet-sim[ray]'") from None
-    if not ray.is_initialized():
+    started_here = not ray.is_initialized()
+    if started_here:
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(run_task)
-    pending = [remote.remote(t) for t in tasks]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        accept(ray.get(done[0]))
+    try:
+        remote = ray.remote(num_cpus=1)(run_task)
+        pending = [remote.remote(t) for t in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            accept(ray.get(done[0]))
+    finally:
+        # the lifecycle policy for Ray: a local instance this call started (and its workers)
+        # ends with the call, also on Ctrl-C or SIGTERM; a cluster the caller connected to stays
+        if started_here:
+            ray.shutdown()
