@@ -164,3 +164,13 @@ def test_body_displacements_into_a_phone_state_do_not_diverge():
     bare = ekf_config_for(seq, {"meas_cov_scale": 1.0, "meas_cov_add": 0.0})
     _, res0 = run_ekf(seq, GroundTruthSource(seq.target_p, 0.01, q=seq.gt_q), bare)
     assert res0.stats.diverged  # the evidence for the added variance
+
+
+def test_ground_truth_with_lost_frames_gives_invalid_measurements_not_a_crash():
+    """Real recordings lose motion-capture frames (NaN): the oracle source must not fail on
+    them; a measurement starting at a lost frame is NaN and counted as invalid."""
+    tr = syn.random_walk(10.0, seed=4)
+    q, p = tr.q.copy(), tr.p.copy()
+    q[300:340], p[300:340] = np.nan, np.nan
+    res = run_filter(tr.t, tr.gyro, tr.accel, GroundTruthSource(p, 0.01, q=q), EkfConfig(), _init(tr))
+    assert res.stats.rejected_invalid > 0 and res.stats.accepted > 0 and not res.stats.diverged

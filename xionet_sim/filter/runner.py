@@ -560,7 +560,12 @@ class GroundTruthSource:
         if frame == "true":
             if q is None:
                 raise FilterError("GroundTruthSource: frame='true' needs the true attitude (field 'q')")
-            yaw = frames.heading_of(frames.quat_to_rotmat(np.asarray(q, dtype=float)))
+            q = np.asarray(q, dtype=float)
+            # real ground truth has lost frames (NaN): their heading is NaN, so a measurement
+            # that starts there is NaN and the filter rejects it as invalid (counted)
+            ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0)
+            yaw = np.full(len(q), np.nan)
+            yaw[ok] = frames.heading_of(frames.quat_to_rotmat(q[ok]))
             self._cos, self._sin = np.cos(yaw), np.sin(yaw)
         self.frame = frame
         self.cov = np.diag(self.sigma**2)
