@@ -115,3 +115,22 @@ def test_rerender_errors(tmp_path):
     (tmp_path / "results.json").write_text(json.dumps({"suite": {}}))
     with pytest.raises(BenchmarkError, match="'rows'"):
         rerender(tmp_path)
+
+
+def test_true_attitude_holds_over_lost_frames(synthetic_sequence):
+    """Rung (c) of the ladder on real data: lost motion-capture frames (NaN) hold the last
+    valid attitude instead of crashing the suite (make demo died on Tyrex once)."""
+    import numpy as np
+
+    from xionet_sim.eval.benchmark import true_attitude
+
+    seq = synthetic_sequence
+    q = seq.gt_q.copy()
+    q[:5] = np.nan
+    q[100:120] = np.nan
+    R = true_attitude(seq.replace(gt_q=q))
+    assert np.isfinite(R).all()
+    from xionet_sim import frames
+
+    np.testing.assert_allclose(R[100:120], np.broadcast_to(frames.quat_to_rotmat(q[99]), (20, 3, 3)))
+    np.testing.assert_allclose(R[:5], np.broadcast_to(frames.quat_to_rotmat(q[5]), (5, 3, 3)))

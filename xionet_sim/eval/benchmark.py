@@ -282,6 +282,19 @@ class Harness:
         return self.cache.finish("eval", key, row)
 
 
+def true_attitude(seq) -> np.ndarray:
+    """World-from-sensor ground-truth attitude on every sample; lost frames (NaN on real
+    recordings) hold the nearest earlier valid one (the first valid before any)."""
+    q = np.asarray(seq.gt_q, dtype=float)
+    ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0)
+    if not ok.any():
+        raise BenchmarkError(f"{seq.name}: no valid ground-truth attitude")
+    idx = np.where(ok, np.arange(len(q)), -1)
+    idx = np.maximum.accumulate(idx)
+    idx[idx < 0] = int(np.flatnonzero(ok)[0])
+    return frames.quat_to_rotmat(q[idx])
+
+
 def score(traj: TrajectoryResult, rte_window_s: float) -> dict:
     """ATE/RTE/drift of one trajectory on its samples with valid ground truth (Euclidean, no
     alignment: the filter starts from the ground-truth pose)."""
@@ -412,7 +425,7 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
         def run(seq):
             model = next(iter(ex.values())).model if classifier is None else Router(
                 classifier.model, {p: m.model for p, m in ex.items()}, platforms)
-            starts, X, R_yaw, _ = network_only_windows(seq, attitude=lambda s: frames.quat_to_rotmat(s.gt_q))
+            starts, X, R_yaw, _ = network_only_windows(seq, attitude=true_attitude)
             traj = integrate_displacements(seq, starts, predict_displacements(X, model), R_yaw,
                                            {"attitude": "ground_truth"})
             return traj, {"attitude": "ground_truth"}
@@ -468,6 +481,12 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
                 row = h.evaluate(title, key_parts, ref, name, runner)
             except XIONetSimError as exc:
                 h.notes.append(f"{title} on {ref.name}/{name}: {exc}")
+                continue
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+                if group != "ladder":
+                    raise
+                # a diagnostic rung that cannot run on one sequence must not cost the suite
+                h.notes.append(f"{title} on {ref.name}/{name}: not scored ({type(exc).__name__}: {exc})")
                 continue
             rows.append({**row, "group": group})
             if group == "main" and title == "X-IONet" and row.get("windows"):
