@@ -21,6 +21,20 @@ def tyrex_root() -> Path:
 
 
 @pytest.fixture
+def fake(monkeypatch, tmp_path):
+    """Register the fake simulator (helpers_fakesim) as platform 'fake'; returns a callable
+    listing the calls it logged."""
+    from helpers_fakesim import ENTRY_POINT
+
+    from xionet_sim.sim import generate as gen
+
+    monkeypatch.setitem(gen.SIMULATORS, "fake", ENTRY_POINT)
+    log = tmp_path / "calls.log"
+    monkeypatch.setenv("XIONET_FAKE_SIM_LOG", str(log))
+    return lambda: log.read_text().split() if log.exists() else []
+
+
+@pytest.fixture
 def synthetic_sequence():
     from helpers import make_sequence
 

@@ -39,14 +39,6 @@ FAKE_CLI = (f"import sys; from xionet_sim.sim import generate as g; g.SIMULATORS
             "from xionet_sim.cli import main; sys.exit(main(sys.argv[1:]))")
 
 
-@pytest.fixture
-def fake(monkeypatch, tmp_path):
-    monkeypatch.setitem(gen.SIMULATORS, "fake", ENTRY_POINT)
-    log = tmp_path / "calls.log"
-    monkeypatch.setenv("XIONET_FAKE_SIM_LOG", str(log))
-    return lambda: log.read_text().split() if log.exists() else []
-
-
 def _config(out, **kw) -> gen.GenerateConfig:
     base = {"platform": "fake", "sequences": 3, "duration": DURATION, "imu": "mems", "seed": 42, "out": str(out)}
     return gen.GenerateConfig(**{**base, **kw})

@@ -19,15 +19,6 @@ from xionet_sim.sim.generate import GenerateConfig, generate, sequence_seed, spl
 DURATION = 3.0
 
 
-@pytest.fixture
-def fake(monkeypatch, tmp_path):
-    """Register the fake simulator as platform 'fake' and log its calls."""
-    monkeypatch.setitem(gen.SIMULATORS, "fake", ENTRY_POINT)
-    log = tmp_path / "calls.log"
-    monkeypatch.setenv("XIONET_FAKE_SIM_LOG", str(log))
-    return lambda: log.read_text().split() if log.exists() else []
-
-
 def config(out, **kw) -> GenerateConfig:
     base = {"platform": "fake", "sequences": 3, "duration": DURATION, "imu": "mems", "seed": 42, "out": str(out)}
     base.update(kw)

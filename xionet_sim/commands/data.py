@@ -187,7 +187,7 @@ def cmd_info(args) -> int:
     else:
         _print_table(kind, path, rows, totals, extra.get("info"))
         for s in extra.get("skipped", []):
-            print(f"skipped ({s['kind']}): {s['reason'] if s['kind'] == formats.FAILED else s['path'] + ': ' + s['reason']}")
+            print(formats.Skipped(**s).line())
         for r in rows:
             for note in r.get("notes", []):
                 print(f"note: {r['name']}: {note}")
@@ -216,7 +216,7 @@ def cmd_convert(args) -> int:
     report = convert(args.fmt, args.src, args.dst, rate=args.rate, split=split, overwrite=args.overwrite,
                      options=parse_key_values(args.option), strict=args.strict)
     for s in report.skipped:
-        print(f"skipped ({s.kind}): {s.reason if s.kind == 'failed' else s.path + ': ' + s.reason}")
+        print(s.line())
     if report.repaired:
         print(f"{args.dst}: {report.repaired} stored file(s) were missing or damaged and were converted again")
     print(f"{args.dst}: wrote {report.written} sequence(s), skipped {report.already_present} already present, "

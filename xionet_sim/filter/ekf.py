@@ -219,11 +219,9 @@ class EkfConfig:
                 raise ConfigError(f"EkfConfig: field '{name}' must be >= 0, got {getattr(self, name)}")
         if self.input_hold not in INPUT_HOLDS:
             raise ConfigError(f"EkfConfig: field 'input_hold' must be one of {', '.join(INPUT_HOLDS)}, got {self.input_hold!r}")
-        for name in ("gate_warmup_s", "recovery_s"):
+        for name in ("gate_warmup_s", "recovery_s", "meas_cov_add"):
             if not float(getattr(self, name)) >= 0.0:
                 raise ConfigError(f"EkfConfig: field '{name}' must be >= 0, got {getattr(self, name)}")
-        if not float(self.meas_cov_add) >= 0.0:
-            raise ConfigError(f"EkfConfig: field 'meas_cov_add' must be >= 0, got {self.meas_cov_add}")
         for name in ("max_speed", "max_gyro_bias", "max_accel_bias"):
             if not float(getattr(self, name)) > 0.0:
                 raise ConfigError(f"EkfConfig: field '{name}' must be > 0, got {getattr(self, name)}")

@@ -468,8 +468,8 @@ def _loop_kernels(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all
                 z, cov = out
                 try:
                     z, cov = np.asarray(z, dtype=float).reshape(-1), np.ascontiguousarray(cov, dtype=float)
-                    if cov_add > 0.0 and cov.shape == (3, 3):
-                        cov = cov + cov_add * np.eye(3)
+                    if cov_add > 0.0:
+                        cov = _add_diagonal(cov, cov_add)
                     shaped = z.shape == (3,) and cov.shape == (3, 3)
                 except (TypeError, ValueError):
                     shaped = False

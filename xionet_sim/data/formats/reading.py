@@ -36,6 +36,10 @@ class Skipped:
     def to_json(self) -> dict:
         return {"path": self.path, "kind": self.kind, "reason": self.reason}
 
+    def line(self) -> str:
+        """One line for a listing (a failure's reason already names its file)."""
+        return f"skipped ({self.kind}): {self.reason if self.kind == FAILED else self.path + ': ' + self.reason}"
+
 
 @dataclass
 class Survey:
