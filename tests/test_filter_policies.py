@@ -129,6 +129,15 @@ def test_static_start_sets_the_gyro_bias():
     assert got is not None and np.allclose(got[0], bias, atol=3e-4) and 1e-4 <= got[1] < 1e-3
     moving = syn.random_walk(3.0, seed=1)
     assert static_start_gyro_bias(moving.gyro, moving.accel) is None
+    # a body settling after its start (a simulated Go2: ~0.01 rad/s mean, 0.016 std, all under
+    # 0.05 rad/s) is motion, not bias: taking its mean locked a 0.01 rad/s error into the filter
+    t = tr.t[:, None]
+    settling = 0.01 + 0.015 * np.sin(2 * np.pi * 1.3 * t + np.array([0.0, 1.0, 2.0]))
+    assert np.linalg.norm(settling[:200], axis=1).max() < 0.05
+    assert static_start_gyro_bias(settling, tr.accel) is None
+    # a rate that drifts slowly within the noise is kept, but its sigma says how far it drifted
+    ramp = gyro + 0.004 * t  # +0.004 rad/s over the first second
+    assert static_start_gyro_bias(ramp, tr.accel)[1] >= 0.0015
 
 
 @pytest.mark.parametrize("platform", ["go2", "pedestrian"])

@@ -70,18 +70,26 @@ def config_for_imu(spec, base: EkfConfig | None = None, rate_hz: float = 200.0) 
 
 
 def static_start_gyro_bias(gyro: np.ndarray, accel: np.ndarray, rate_hz: float = 200.0, seconds: float = 1.0,
-                           max_rate: float = 0.05, max_accel_std: float = 0.15) -> tuple[np.ndarray, float] | None:
+                           max_rate: float = 0.05, max_gyro_std: float = 0.005,
+                           max_accel_std: float = 0.05) -> tuple[np.ndarray, float] | None:
     """Gyro bias and its sigma from a still start, or None when the first ``seconds`` move.
 
-    Still means |gyro| under ``max_rate`` rad/s (a turn-on bias of a phone is ~0.01) and the
-    accelerometer's per-axis std under ``max_accel_std`` m/s^2 throughout. The sigma is the
-    standard error of the mean, floored at 1e-4 rad/s (a hand is never perfectly still).
+    Still means |gyro| under ``max_rate`` rad/s (a phone's turn-on bias is ~0.01) and, per
+    axis, a gyro std under ``max_gyro_std`` rad/s and an accelerometer std under
+    ``max_accel_std`` m/s^2: what sensor noise and a little tremor give (consumer MEMS at
+    40-80 Hz bandwidth: ~1-2e-3 rad/s, ~0.015 m/s^2). A slowly moving body passes a
+    magnitude test alone -- a Go2 settling after its start turns at ~0.01 rad/s with a 0.016
+    std -- and its mean would be locked in as a bias. The sigma is the larger of the standard
+    error of the mean and the difference of the two halves' means (a drifting rate is not a
+    constant bias), floored at 1e-4 rad/s.
     """
     n = round(seconds * rate_hz)
     if len(gyro) < n or n < 10:
         return None
     w, a = np.asarray(gyro[:n], dtype=float), np.asarray(accel[:n], dtype=float)
-    if np.linalg.norm(w, axis=1).max() > max_rate or a.std(axis=0).max() > max_accel_std:
+    if (np.linalg.norm(w, axis=1).max() > max_rate or w.std(axis=0).max() > max_gyro_std
+            or a.std(axis=0).max() > max_accel_std):
         return None
-    sigma = max(float(w.std(axis=0).max()) / math.sqrt(n), 1e-4)
+    halves = float(np.abs(w[: n // 2].mean(axis=0) - w[n // 2:].mean(axis=0)).max())
+    sigma = max(float(w.std(axis=0).max()) / math.sqrt(n), halves, 1e-4)
     return w.mean(axis=0), sigma
