@@ -134,3 +134,24 @@ def test_true_attitude_holds_over_lost_frames(synthetic_sequence):
 
     np.testing.assert_allclose(R[100:120], np.broadcast_to(frames.quat_to_rotmat(q[99]), (20, 3, 3)))
     np.testing.assert_allclose(R[:5], np.broadcast_to(frames.quat_to_rotmat(q[5]), (5, 3, 3)))
+
+
+def _rung(method, dataset, ate):
+    return {"method": method, "dataset": dataset, "sequence": "s", "ate": ate, "rte": ate / 2, "diverged": False}
+
+
+def test_ladder_names_the_rung_that_adds_the_most_error(tmp_path):
+    """Simulated data has the error-free rung (a0) below (a): a large (a0)->(a) step blames the
+    IMU's errors, not the filter; real data starts at (a), which then blames filter and sensor."""
+    from xionet_sim.eval.report import LADDER, LADDER_CAUSE, ladder, worst_step
+
+    rows = [_rung(LADDER[0], "sim", 0.1), _rung(LADDER[1], "sim", 1.5), _rung(LADDER[2], "sim", 1.9),
+            _rung(LADDER[1], "real", 2.0), _rung(LADDER[2], "real", 2.2)]
+    lad = ladder(rows)
+    assert [r["rung"] for r in lad["sim"]] == [1, 2, 3] and [r["rung"] for r in lad["real"]] == [2, 3]
+    w, step = worst_step(lad["sim"])
+    assert w["method"] == LADDER[1] and step == pytest.approx(1.4) and "IMU's errors" in LADDER_CAUSE[2]
+    results = _fake_results(tmp_path)
+    md = render_markdown({**results, "rows": [{**results["rows"][0], **r, "group": "ladder"} for r in rows]})
+    assert "sim: the largest step is rung '(a) EKF + true IMU displacement' (+1.40 m ATE): the IMU's errors" in md
+    assert "real: the largest step is rung '(a) EKF + true IMU displacement' (+2.00 m ATE): the filter on its own IMU" in md

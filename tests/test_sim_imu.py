@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -291,3 +292,34 @@ def test_docs_table_is_generated_from_the_presets():
     assert "| gyro bias instability (deg/h) | 0 | 0.25 |" in table
     doc = (ROOT / "docs" / "imu_presets.md").read_text()
     assert table in doc, "docs/imu_presets.md is stale: regenerate with python docs/make_imu_presets.py"
+
+
+def test_error_free_copy_keeps_rate_and_filter_and_drops_every_error():
+    for name in ("phone", "mems", "tactical"):
+        spec, free = get_preset(name), get_preset(f"error_free:{name}")
+        assert free.rate_hz == spec.rate_hz and free.cutoff_hz == spec.cutoff_hz
+        zero = [f.name for f in dataclasses.fields(ImuSpec) if f.name not in ("name", "rate_hz", "anti_alias_cutoff_hz")
+                and f.type in ("float", float)]
+        assert zero and all(getattr(free, f) in (0.0, math.inf) or f.endswith("correlation_time") for f in zero)
+    with pytest.raises(ConfigError, match="known presets"):
+        get_preset("error_free:navigation-grade")
+
+
+def test_error_free_twin_is_the_same_motion_without_the_sensor_errors():
+    """Rung (a0) of the oracle ladder reruns a generated sequence with an error-free sensor:
+    same seed, same motion (ground truth equal up to the sampling instants, which the sensor's
+    timestamp jitter moved), and the IMU equal to the ideal preset's (mems and ideal share rate
+    and anti-alias filter)."""
+    from xionet_sim.sim.generate import SIMULATORS, error_free_twin
+    from xionet_sim.sim.quadruped import simulate_sequence
+
+    seq = simulate_sequence("go2", 3.0, 11, "mems")
+    seq = seq.replace(source={"kind": "simulation", "seed": 11, "simulator": SIMULATORS["go2"]})
+    twin = error_free_twin(seq, "go2", 3.0, "mems")
+    ideal = simulate_sequence("go2", 3.0, 11, "ideal")
+    assert twin.name == seq.name and np.allclose(twin.gt_p, seq.gt_p, atol=1e-4) and np.allclose(twin.gt_q, seq.gt_q, atol=1e-4)
+    assert np.array_equal(twin.gt_p, ideal.gt_p)
+    assert np.array_equal(twin.gyro, ideal.gyro) and np.array_equal(twin.accel, ideal.accel)
+    assert np.abs(twin.gyro - seq.gyro).max() > 1e-3  # the mems errors were there
+    with pytest.raises(SimulationError, match="no simulation seed"):
+        error_free_twin(seq.replace(source={}), "go2", 3.0, "mems")

@@ -420,6 +420,21 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
             return traj, _filter_extra(res)
         return run
 
+    def error_free_oracle_runner(ref: DataRef):
+        """Rung (a0): rung (a) on an error-free copy of the same simulated motion, with the same
+        filter settings: the filter's own share of rung (a); the rest is the IMU's errors."""
+        from ..sim.generate import config_from_store, error_free_twin
+
+        gen = config_from_store(DatasetStore(ref.path))
+
+        def run(seq):
+            twin = error_free_twin(seq, gen.platform, gen.duration, gen.imu_name, gen.options)
+            src = GroundTruthSource(twin.gt_p, noise_sigma=ORACLE_NOISE_M, q=twin.gt_q)
+            cfg = dataclasses.replace(h.ekf_for(seq), meas_cov_scale=1.0)
+            traj, res = run_ekf(twin, src, cfg, target="imu")
+            return traj, _filter_extra(res)
+        return run
+
     def network_gt_attitude_runner(ex: dict[str, TrainedModel]):
         """Rung (c): network-only with the ground-truth attitude."""
         def run(seq):
@@ -446,9 +461,10 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
     xio_key = [classifier.key if classifier else None] + [experts[p].key for p in platforms]
     methods.append(("X-IONet", xio_key, routed_runner(experts), "main"))
     if exp.oracle_ladder:
-        methods.append((LADDER[0], [], oracle_runner("imu"), "ladder"))
-        methods.append((LADDER[1], [], oracle_runner("target"), "ladder"))
-        methods.append((LADDER[2], xio_key, network_gt_attitude_runner(experts), "ladder"))
+        methods.append((LADDER[0], [], error_free_oracle_runner, "ladder"))
+        methods.append((LADDER[1], [], oracle_runner("imu"), "ladder"))
+        methods.append((LADDER[2], [], oracle_runner("target"), "ladder"))
+        methods.append((LADDER[3], xio_key, network_gt_attitude_runner(experts), "ladder"))
         if "no_ekf" not in exp.ablations:
             methods.append(("w/o EKF", xio_key, network_only_runner(experts), "ablation"))
     for title, tm in baselines.items():
@@ -477,8 +493,11 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
                 continue
             if group == "sim_to_real" and ref.role != "real-test":
                 continue
+            if runner is error_free_oracle_runner and ref.role != "sim":
+                continue  # only a simulated sequence can be run again without its sensor's errors
             try:
-                row = h.evaluate(title, key_parts, ref, name, runner)
+                run = error_free_oracle_runner(ref) if runner is error_free_oracle_runner else runner
+                row = h.evaluate(title, key_parts, ref, name, run)
             except XIONetSimError as exc:
                 h.notes.append(f"{title} on {ref.name}/{name}: {exc}")
                 continue

@@ -177,8 +177,6 @@ def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bi
     traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), p_ref, part.valid,
                             {"stats": result.stats, "static_start": still is not None})
     return traj, result
-    traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), part.target_p, part.valid, {"stats": result.stats})
-    return traj, result
 
 
 def attitude_without_ground_truth(seq: ImuSequence) -> tuple[np.ndarray, str]:

@@ -23,16 +23,19 @@ PAPER_TABLE = {  # the paper's Table I and ablations (ATE/RTE in metres) for ori
 }
 
 
-LADDER = ("(a) EKF + true IMU displacement", "(b) EKF + true target displacement",
-          "(c) network, true attitude", "w/o EKF", "X-IONet")
-"""The oracle ladder, rung by rung; each adds one thing the real pipeline lacks: (a) the filter
-on its own sensor's true displacements (1 cm noise), (b) on the odometry target's (for people
-the body, so the phone-body lever enters), (c) the network with the true attitude, (d) the
-network with the attitude the pipeline really has ("w/o EKF": the device's estimate), (e) the
-full pipeline (network in the EKF, windows rotated by the filter's attitude)."""
+LADDER = ("(a0) EKF + true IMU displacement, error-free IMU", "(a) EKF + true IMU displacement",
+          "(b) EKF + true target displacement", "(c) network, true attitude", "w/o EKF", "X-IONet")
+"""The oracle ladder, rung by rung; each adds one thing the real pipeline lacks: (a0) the filter
+on the true displacements (1 cm noise) of an error-free copy of the sensor on the same motion
+(simulated data only), (a) on its own sensor's, (b) on the odometry target's (for people the
+body, so the phone-body lever enters), (c) the network with the true attitude, (d) the network
+with the attitude the pipeline really has ("w/o EKF": the device's estimate), (e) the full
+pipeline (network in the EKF, windows rotated by the filter's attitude)."""
 
-LADDER_CAUSE = {1: "the filter on its own IMU", 2: "the IMU-to-target lever (measurement model)",
-                3: "the network", 4: "the attitude", 5: "the filter fusing the network"}
+LADDER_CAUSE = {1: "the filter itself", 2: "the IMU's errors (turn-on gyro bias and scale factor, which the "
+                "filter cannot observe in yaw: a displacement in the gravity-aligned frame is heading-invariant)",
+                3: "the IMU-to-target lever (measurement model)", 4: "the network", 5: "the attitude",
+                6: "the filter fusing the network"}
 """What the step up to rung k adds (rung 1 is judged against zero error)."""
 
 
@@ -161,8 +164,9 @@ def render_markdown(results: dict) -> str:
         for ds, rungs in lad.items():
             w = worst_step(rungs)
             if w is not None:
-                lines.append(f"- {ds}: the largest step is rung {w[0]['method']!r} (+{w[1]:.2f} m ATE): "
-                             f"{LADDER_CAUSE[w[0]['rung']]}.")
+                first = w[0] is rungs[0] and w[0]["rung"] == 2  # real data: no error-free rung below (a)
+                cause = "the filter on its own IMU (filter and sensor errors together)" if first else LADDER_CAUSE[w[0]["rung"]]
+                lines.append(f"- {ds}: the largest step is rung {w[0]['method']!r} (+{w[1]:.2f} m ATE): {cause}.")
         lines += [""]
     ekf_rows = [r for r in rows if isinstance(r.get("ekf"), dict)]
     if ekf_rows:

@@ -58,7 +58,7 @@ from .. import __version__, lifecycle
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, validate
 from ..data.store import SPLITS, DatasetStore, write_json_atomic
 from ..errors import ConfigError, DataFormatError, SimulationError, StoreError
-from .imu import get_preset
+from .imu import ERROR_FREE_PREFIX, get_preset
 
 SIMULATORS: dict[str, str] = {
     "go2": "xionet_sim.sim.quadruped:simulate_sequence",
@@ -282,6 +282,22 @@ def _check_output(seq, task: Task) -> ImuSequence:
     if seq.duration < task.duration - DURATION_TOLERANCE_S:
         raise SimulationError(f"{task.entry_point}: sequence {task.name!r} lasts {seq.duration:.2f} s of the {task.duration:g} s asked")
     return validate(seq.replace(name=task.name), where=f"{task.entry_point} sequence {task.name}")
+
+
+def error_free_twin(seq: ImuSequence, platform: str, duration: float, imu: str, options: dict | None = None) -> ImuSequence:
+    """The generated ``seq`` run again with the same seed and an error-free copy of its IMU.
+
+    Simulators draw motion and sensor errors from independent child generators, so the twin
+    has the same motion, sampled at the same rate through the same anti-alias filter, and only
+    the sensor's errors are gone: what the filter does on it measures the filter, and the
+    difference to ``seq`` measures the IMU error model (the oracle ladder's rung a0).
+    """
+    src = seq.source
+    if src.get("kind") != "simulation" or "seed" not in src:
+        raise SimulationError(f"{seq.name}: not a generated sequence (its source records no simulation seed)")
+    simulate = load_simulator(str(src.get("simulator") or SIMULATORS[platform]))
+    twin = simulate(platform, float(duration), int(src["seed"]), f"{ERROR_FREE_PREFIX}{imu}", dict(options or {}))
+    return twin.replace(name=seq.name)
 
 
 # ---- the dataset ---------------------------------------------------------------------------

@@ -285,8 +285,21 @@ for _alias, _target in ALIASES.items():
     PRESETS[_alias] = PRESETS[_target]
 
 
+ERROR_FREE_PREFIX = "error_free:"
+"""``get_preset("error_free:mems")``: that preset's rate and anti-alias filter without any error."""
+
+
+def error_free(spec: ImuSpec) -> ImuSpec:
+    """``spec`` with every error term removed but its rate and anti-alias filter kept: the same
+    sampled motion an ideal sensor of that kind would report (the oracle ladder's bottom rung)."""
+    return ImuSpec(name=f"{ERROR_FREE_PREFIX}{spec.name}", rate_hz=spec.rate_hz, anti_alias_cutoff_hz=spec.cutoff_hz)
+
+
 def get_preset(name: str) -> ImuSpec:
-    """The preset called ``name`` (case-insensitive), or an ImuSpec read from a TOML file's [imu] table."""
+    """The preset called ``name`` (case-insensitive), ``error_free:NAME`` (:func:`error_free`
+    of it), or an ImuSpec read from a TOML file's [imu] table."""
+    if str(name).lower().startswith(ERROR_FREE_PREFIX):
+        return error_free(get_preset(str(name)[len(ERROR_FREE_PREFIX):]))
     if str(name).endswith(".toml"):
         from ..config import load_toml
 

@@ -1,0 +1,93 @@
+"""Error budget of oracle rung (a): which IMU error term keeps the filter from its own sensor's path.
+
+For each simulator with its default IMU preset, simulates ``--seeds`` 120 s sequences (the
+generator's default "mixed" scenarios) and runs the EKF on the IMU's true displacements (1 cm
+noise, the oracle ladder's rung a) with the sensor's errors removed one group at a time. Motion
+and sensor errors come from independent seeded streams, so every variant of a seed is the same
+motion. Prints ATE (RMS, m) per variant: mean, min-max over seeds and the ratio to the full
+preset, plus divergences. ``error_free`` is rung a0 (the filter's own share).
+
+Why it matters: a displacement expressed in the gravity-aligned frame of the filter's own yaw is
+heading-invariant, so yaw (and the gyro's z bias and scale, which drive it on a level platform)
+is unobservable (TLIO's four unobservable directions); whatever the gyro adds to yaw goes straight
+into position as the walk goes on.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_oracle_budget.py [--seeds 4] [--duration 120]
+        [--platforms go2,pedestrian]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from xionet_sim.eval.pipeline import ekf_config_for, run_ekf
+from xionet_sim.filter.runner import GroundTruthSource
+from xionet_sim.sim import imu as imu_mod
+from xionet_sim.sim.generate import DEFAULT_IMU, SIMULATORS, load_simulator
+
+VARIANTS = {
+    "full": {},
+    "no_gyro_turn_on_bias": {"gyro_turn_on_bias": 0.0},
+    "no_gyro_scale_misalignment": {"gyro_scale_factor": 0.0, "gyro_misalignment": 0.0},
+    "no_gyro_turn_on_scale": {"gyro_turn_on_bias": 0.0, "gyro_scale_factor": 0.0, "gyro_misalignment": 0.0},
+    "no_clipping": {"gyro_range": math.inf, "accel_range": math.inf},
+    "error_free": None,
+}
+"""Variant -> ImuSpec fields replaced (None: ``imu.error_free``, rung a0)."""
+
+
+def rung_a(platform: str, seed: int, duration: float, spec: imu_mod.ImuSpec) -> tuple[float, bool]:
+    """ATE of the EKF fed the IMU's true displacements (1 cm) on one simulated sequence."""
+    base = DEFAULT_IMU[platform]
+    saved = imu_mod.PRESETS[base]
+    imu_mod.PRESETS[base] = spec  # the simulators look presets up by name; the filter's priors stay the preset's
+    try:
+        seq = load_simulator(SIMULATORS[platform])(platform, duration, seed, base)
+    finally:
+        imu_mod.PRESETS[base] = saved
+    preset_meta = {**seq.meta, "imu": base} if "imu" in seq.meta else seq.meta  # priors of the preset, not the variant
+    cfg = ekf_config_for(seq.replace(meta=preset_meta), {"meas_cov_scale": 1.0})
+    traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), cfg, target="imu")
+    e = np.linalg.norm(traj.p_est - traj.p_gt, axis=1)
+    return float(np.sqrt(np.mean(e**2))), bool(res.stats.diverged)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=4, help="sequences per platform (seeds 1000, 1001, ...)")
+    ap.add_argument("--duration", type=float, default=120.0)
+    ap.add_argument("--platforms", default="go2,pedestrian")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    args = ap.parse_args()
+    seeds = list(range(1000, 1000 + args.seeds))
+    t0 = time.perf_counter()
+    print(f"rung (a) ATE (m) over {len(seeds)} seeds {seeds[0]}-{seeds[-1]}, {args.duration:.0f} s each\n")
+    print(f"{'platform':<11s} {'IMU':<6s} {'variant':<28s} {'mean':>7s} {'min':>7s} {'max':>7s} {'x full':>7s} {'div':>4s}  per seed")
+    for platform in args.platforms.split(","):
+        preset = imu_mod.PRESETS[DEFAULT_IMU[platform]]
+        full = None
+        for name in args.variants.split(","):
+            change = VARIANTS[name]
+            spec = imu_mod.error_free(preset) if change is None else dataclasses.replace(preset, **change)
+            runs = [rung_a(platform, s, args.duration, spec) for s in seeds]
+            ates = np.array([a for a, _ in runs])
+            mean = float(np.nanmean(ates))
+            full = mean if name == "full" else full
+            ratio = f"{mean / full:7.2f}" if full else "      -"
+            print(f"{platform:<11s} {DEFAULT_IMU[platform]:<6s} {name:<28s} {mean:7.2f} {np.nanmin(ates):7.2f} "
+                  f"{np.nanmax(ates):7.2f} {ratio} {sum(d for _, d in runs):4d}  {' '.join(f'{a:.2f}' for a in ates)}", flush=True)
+    print(f"\n{time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
