@@ -113,6 +113,34 @@ def gaps_of(t: np.ndarray, sensor: str, gap_factor: float = 5.0) -> list[dict]:
             for a, b in find_gaps(t, None, gap_factor)]
 
 
+def velocity_per_stretch(t: np.ndarray, p: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Central differences of positions per stretch of tracking (steps up to ``max_gap_s``);
+    NaN at lost frames and lone samples, never a difference across a hole."""
+    v = np.full_like(p, np.nan)
+    idx = np.flatnonzero(np.isfinite(p).all(axis=1))
+    if idx.size < 2:
+        return v
+    tt = t[idx]
+    for seg in np.split(np.arange(idx.size), np.flatnonzero(np.diff(tt) > max_gap_s) + 1):
+        if seg.size >= 2:
+            v[idx[seg]] = np.gradient(p[idx[seg]], tt[seg], axis=0)
+    return v
+
+
+def carry_pose(p: np.ndarray, q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of a rigidly attached frame S from the pose (p, q) of frame B and ``T = T_BS``
+    (4x4, S in B): ``p_S = p_B + R_B t``, ``q_S = q_B * q_BS``. Rows with NaN stay NaN."""
+    from ... import frames
+
+    p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+    ok = np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1)
+    p_out, q_out = np.full_like(p, np.nan), np.full_like(q, np.nan)
+    n = int(ok.sum())
+    p_out[ok] = p[ok] + frames.rotate(q[ok], np.tile(T[:3, 3], (n, 1)))
+    q_out[ok] = frames.normalize(frames.quat_multiply(q[ok], np.tile(frames.rotmat_to_quat(T[:3, :3]), (n, 1))))
+    return p_out, q_out
+
+
 def overlap(*spans: tuple[float, float]) -> tuple[float, float]:
     lo = max(s[0] for s in spans)
     hi = min(s[1] for s in spans)

@@ -65,6 +65,7 @@ from ._common import (
     gaps_of,
 )
 from ._common import sequence_name as _safe_name
+from ._common import velocity_per_stretch as _velocity
 from .reading import NOT_A_RECORDING, Skipped, Survey
 
 NAME = "euroc"
@@ -306,19 +307,6 @@ def extrinsic_of(yaml: dict | None, path: Path) -> np.ndarray | None:
 
 
 # ---- one sequence --------------------------------------------------------------------------
-
-def _velocity(t: np.ndarray, p: np.ndarray, max_gap_s: float) -> np.ndarray:
-    """Central differences per stretch of tracking; NaN at lost frames and lone samples."""
-    v = np.full_like(p, np.nan)
-    idx = np.flatnonzero(np.isfinite(p).all(axis=1))
-    if idx.size < 2:
-        return v
-    tt = t[idx]
-    for seg in np.split(np.arange(idx.size), np.flatnonzero(np.diff(tt) > max_gap_s) + 1):
-        if seg.size >= 2:
-            v[idx[seg]] = np.gradient(p[idx[seg]], tt[seg], axis=0)
-    return v
-
 
 def _round(T: np.ndarray | None) -> list | None:
     return None if T is None else np.round(T, 9).tolist()
