@@ -4,7 +4,7 @@
   dataset in any registered format (detected, or ``--format``).
 * ``data convert --from FORMAT SRC DST``: :func:`xionet_sim.data.convert.convert` (read,
   resample to ``--rate`` Hz, validate, write a store atomically; resumable).
-* ``data export --to ronin|tlio|go2csv STORE OUT``: the writers, so peer tools can read
+* ``data export --to ronin|tlio|go2csv|rosbag STORE OUT``: the writers, so peer tools can read
   simulated or converted data.
 * ``data verify STORE``: check every file of a store against the manifest's size and sha256
   (for stores copied around); ``--repair`` regenerates damaged or missing sequences of a
@@ -51,6 +51,8 @@ def register(subparsers) -> None:
     info.add_argument("--format", choices=formats.names(), help="raw dataset format (default: detect)")
     info.add_argument("--json", action="store_true", help="print JSON instead of a table")
     info.add_argument("--strict", action="store_true", help="exit 2 if any recording fails to read (default: list it and go on)")
+    info.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                      help="reader option of a raw dataset, e.g. imu_topic=/imu (rosbag)")
     info.set_defaults(func=cmd_info)
 
     conv = sub.add_parser("convert", help="convert a real dataset into the native store",
@@ -79,11 +81,14 @@ def register(subparsers) -> None:
     ver.add_argument("--no-progress", action="store_true", help="no progress bar while regenerating")
     ver.set_defaults(func=cmd_verify)
 
-    exp = sub.add_parser("export", help="write a store in a peer format (ronin, tlio, go2csv)",
+    exp = sub.add_parser("export", help="write a store in a peer format (ronin, tlio, go2csv, rosbag)",
                          description="Write every sequence of a store in a peer tool's layout into a new folder.")
-    exp.add_argument("--to", dest="fmt", required=True, choices=("ronin", "tlio", "go2csv"), help="target format")
+    exp.add_argument("--to", dest="fmt", required=True, choices=("ronin", "tlio", "go2csv", "rosbag"),
+                     help="target format")
     exp.add_argument("store", type=Path, help="native store folder")
     exp.add_argument("out", type=Path, help="new output folder")
+    exp.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                     help="writer option, e.g. storage=sqlite3 (rosbag; default mcap)")
     exp.set_defaults(func=cmd_export)
 
 
@@ -176,7 +181,11 @@ def cmd_info(args) -> int:
         name = args.format or formats.detect_format(path)
         if name is None:
             raise ConfigError(f"{path}: not a store, a sequence file or a known dataset layout ({', '.join(formats.names())}); pass --format")
-        result = formats.read_dataset(formats.get_format(name), path)
+        from ..data.convert import check_reader_options
+
+        fmt, options = formats.get_format(name), parse_key_values(args.option)
+        check_reader_options(fmt, options)
+        result = formats.read_dataset(fmt, path, **options)
         rows = [_describe(s) for s in result.sequences]
         skipped = [s.to_json() for s in result.skipped]
         kind, extra = f"{name} dataset", {"format": name, "skipped": skipped, "summary": result.summary()}
@@ -278,9 +287,14 @@ def cmd_export(args) -> int:
     store = DatasetStore(args.store)
     fmt = formats.get_format(args.fmt)
     splits = {e.name: e.split for e in store.entries.values()}
+    options = parse_key_values(args.option)
+    takes = {"rosbag": ("storage",)}.get(args.fmt, ())
+    for key in options:
+        if key not in takes:
+            raise ConfigError(f"--option {key}: not an option of the {args.fmt} writer (options: {', '.join(takes) or 'none'})")
     if args.fmt == "go2csv":
         written = fmt.write(iter(store), args.out)
     else:
-        written = fmt.write(iter(store), args.out, splits=splits)
+        written = fmt.write(iter(store), args.out, splits=splits, **options)
     print(f"{args.out}: wrote {len(written)} sequence(s) in {args.fmt} layout")
     return 0

@@ -8,7 +8,7 @@ Each format module exposes::
     survey(path, **options) -> Survey          # optional: units plus what is set aside, and why
     sequence_name(unit, **options) -> str      # the name read(unit) will give (for resuming)
     read(path, **options) -> list[ImuSequence] # a root or one unit; every sequence validated
-    write(seqs, out_dir, ...)                  # ronin, tlio, go2csv only; atomic
+    write(seqs, out_dir, ...)                  # ronin, tlio, go2csv, rosbag only; atomic
 
 ``read`` is strict (the first bad unit raises). The package-wide policy for datasets as they
 are shipped (skip what is not a recording, report and skip a recording that fails, never abort
@@ -37,6 +37,7 @@ FORMAT_MODULES = {
     "grandtour": "grandtour",
     "go2csv": "go2csv",
     "euroc": "euroc",
+    "rosbag": "rosbag",
 }
 """Format name -> module in this package. Detection tries them in this order."""
 
