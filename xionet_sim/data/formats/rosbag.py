@@ -4,7 +4,9 @@ written with the pure-Python ``rosbags`` library (its ``AnyReader`` opens all th
 Units, one sequence each: a ``.bag`` file, a ROS 2 bag folder (``metadata.yaml`` beside its
 storage files) or a bare ``.db3`` / ``.mcap`` file. A dataset root is a folder of such units;
 anything else in it is set aside as not a recording, and a unit that cannot be opened or read
-(a truncated or non-bag file named ``*.bag``) fails on its own (``reading.read_dataset``).
+(a truncated or non-bag file named ``*.bag``) fails on its own (``reading.read_dataset``). A
+recording split over several ROS 1 files (GrandTour ships one ``.bag`` per sensor group) is not
+merged: each file is its own unit, so the IMU and its ground truth must share a bag.
 
 Topics (reader options, ``--option KEY=VALUE`` of ``data info`` / ``data convert``):
 
