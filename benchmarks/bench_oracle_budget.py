@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from xionet_sim.config import parse_key_values
 from xionet_sim.eval.pipeline import ekf_config_for, run_ekf
 from xionet_sim.filter.runner import GroundTruthSource
 from xionet_sim.sim import imu as imu_mod
@@ -46,7 +47,7 @@ VARIANTS = {
 """Variant -> ImuSpec fields replaced (None: ``imu.error_free``, rung a0)."""
 
 
-def rung_a(platform: str, seed: int, duration: float, spec: imu_mod.ImuSpec) -> tuple[float, bool]:
+def rung_a(platform: str, seed: int, duration: float, spec: imu_mod.ImuSpec, ekf: dict | None = None) -> tuple[float, bool]:
     """ATE of the EKF fed the IMU's true displacements (1 cm) on one simulated sequence."""
     base = DEFAULT_IMU[platform]
     saved = imu_mod.PRESETS[base]
@@ -56,7 +57,7 @@ def rung_a(platform: str, seed: int, duration: float, spec: imu_mod.ImuSpec) -> 
     finally:
         imu_mod.PRESETS[base] = saved
     preset_meta = {**seq.meta, "imu": base} if "imu" in seq.meta else seq.meta  # priors of the preset, not the variant
-    cfg = ekf_config_for(seq.replace(meta=preset_meta), {"meas_cov_scale": 1.0})
+    cfg = ekf_config_for(seq.replace(meta=preset_meta), {"meas_cov_scale": 1.0, **(ekf or {})})
     traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), cfg, target="imu")
     e = np.linalg.norm(traj.p_est - traj.p_gt, axis=1)
     return float(np.sqrt(np.mean(e**2))), bool(res.stats.diverged)
@@ -68,10 +69,12 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--platforms", default="go2,pedestrian")
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--ekf", action="append", default=[], metavar="KEY=VALUE", help="EkfConfig override (repeatable)")
     args = ap.parse_args()
+    ekf = parse_key_values(args.ekf, "--ekf")
     seeds = list(range(1000, 1000 + args.seeds))
     t0 = time.perf_counter()
-    print(f"rung (a) ATE (m) over {len(seeds)} seeds {seeds[0]}-{seeds[-1]}, {args.duration:.0f} s each\n")
+    print(f"rung (a) ATE (m) over {len(seeds)} seeds {seeds[0]}-{seeds[-1]}, {args.duration:.0f} s each; EKF overrides {ekf}\n")
     print(f"{'platform':<11s} {'IMU':<6s} {'variant':<28s} {'mean':>7s} {'min':>7s} {'max':>7s} {'x full':>7s} {'div':>4s}  per seed")
     for platform in args.platforms.split(","):
         preset = imu_mod.PRESETS[DEFAULT_IMU[platform]]
@@ -79,7 +82,7 @@ def main() -> None:
         for name in args.variants.split(","):
             change = VARIANTS[name]
             spec = imu_mod.error_free(preset) if change is None else dataclasses.replace(preset, **change)
-            runs = [rung_a(platform, s, args.duration, spec) for s in seeds]
+            runs = [rung_a(platform, s, args.duration, spec, ekf) for s in seeds]
             ates = np.array([a for a, _ in runs])
             mean = float(np.nanmean(ates))
             full = mean if name == "full" else full

@@ -79,11 +79,12 @@ def test_mahony_loop_compiled_equals_interpreted():
     dts = np.full(n - 1, 0.005)
     gyro, accel = rng.normal(0, 1, (n, 3)), rng.normal(0, 1, (n, 3)) + [0, 0, 9.81]
     accel[7] = 0.0  # no accelerometer correction at a zero reading
-    args = (9.81, 0.15 * 9.81, 0.6, 0.01, 0.05)
-    a, b = np.zeros((n, 4)), np.zeros((n, 4))
-    orientation_filter._mahony_loop(dts, gyro, accel, 1.0, 0.0, 0.0, 0.0, *args, a)
-    orientation_filter._mahony_loop.py_func(dts.tolist(), gyro.tolist(), accel.tolist(), 1.0, 0.0, 0.0, 0.0, *args, b)
-    np.testing.assert_array_equal(a[1:], b[1:])
+    for tau in (0.0, 2.0):  # instantaneous and world-averaged gravity reference
+        args = (9.81, 0.15 * 9.81, 0.6, 0.01, 0.05, tau)
+        a, b = np.zeros((n, 4)), np.zeros((n, 4))
+        orientation_filter._mahony_loop(dts, gyro, accel, 1.0, 0.0, 0.0, 0.0, *args, a)
+        orientation_filter._mahony_loop.py_func(dts.tolist(), gyro.tolist(), accel.tolist(), 1.0, 0.0, 0.0, 0.0, *args, b)
+        np.testing.assert_array_equal(a[1:], b[1:])
 
 
 _CHILD = r"""

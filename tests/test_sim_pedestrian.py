@@ -233,6 +233,26 @@ def test_device_orientation_tracks_tilt_and_drifts_in_yaw():
     assert yaw[-1] - yaw[0] == pytest.approx(0.01 * 20, rel=0.02)
 
 
+@pytest.mark.parametrize("placement", ["running_hand", "swinging"])
+def test_device_tilt_stays_within_a_few_degrees_under_high_dynamics(placement):
+    """A phone's game rotation vector keeps roll and pitch to a few degrees while running: the
+    gravity reference is the specific force averaged in the world frame over ~2 s, not one
+    accelerometer sample (with that, the paper's filter, the median tilt error was 38-48 deg
+    running in hand and 17-22 deg swinging on these simulated sequences)."""
+    from xionet_sim.sim.orientation_filter import MahonyConfig
+
+    seq = simulate_sequence("pedestrian", 30.0, 1, "phone", {"placement": placement, "placement_changes": 0})
+
+    def tilt(q):
+        a, b = frames.quat_to_rotmat(q), frames.quat_to_rotmat(seq.gt_q)
+        return np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", a[:, 2, :], b[:, 2, :]), -1, 1)))
+
+    err = tilt(seq.device_q)
+    assert np.median(err) < 5.0 and np.percentile(err, 95) < 10.0
+    instantaneous = tilt(mahony(seq.t, seq.gyro, seq.accel, seq.gt_q[0], MahonyConfig(kp=0.6, gravity_average_s=0.0)))
+    assert np.median(instantaneous) > 3 * np.median(err)
+
+
 def test_bad_options_raise_config_errors():
     with pytest.raises(ConfigError, match="scenario"):
         simulate_sequence("pedestrian", 5.0, 0, "ideal", {"scenario": "moon"})
