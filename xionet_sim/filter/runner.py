@@ -192,6 +192,16 @@ class _UpdateRows:
         self.code = np.empty(capacity, dtype=np.int8)
         self.n = 0
 
+    def grow(self, capacity: int) -> None:
+        """Room for at least ``capacity`` rows (rows written so far kept)."""
+        if capacity <= len(self.i):
+            return
+        capacity = max(capacity, 2 * len(self.i))
+        self.i, self.j, self.code = (_grown(a, capacity) for a in (self.i, self.j, self.code))
+        values = np.full((capacity, kernels.LOG_WIDTH), np.nan)
+        values[: len(self.values)] = self.values
+        self.values = values
+
     def add(self, i: int, j: int, z, cov, res: UpdateOutcome) -> None:
         """Append an outcome of :meth:`CloningEkf.update` (the numpy path)."""
         u = self.n
@@ -229,42 +239,57 @@ def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConf
     if init is None:
         raise FilterError("run_filter: an InitialState is required (from_ground_truth or static_start)")
     n, k0 = t.shape[0], int(init.index)
-    ekf = CloningEkf(config, init.R, init.v, init.p, init.b_g, init.b_a)
-    dt = np.diff(t)
     m = n - k0
-    R_all = np.empty((m, 3, 3))
-    v_all, p_all = np.empty((m, 3)), np.empty((m, 3))
-    bg_all, ba_all = np.empty((m, 3)), np.empty((m, 3))
-    # covariance diagonal (theta, p, b_g, b_a) after each block; sigmas formed once at the end
-    n_blocks = (m - 1 + config.clone_every - 1) // config.clone_every
-    var_blocks = np.empty((n_blocks + 1, 12))
-    fast = ekf.use_kernels
-    log = _UpdateRows(0 if source is None else max(0, (m - 1) // config.update_every + 1))
+    buf = _Buffers(m, config, source is not None)
+    buf.t, buf.dt = t, np.diff(t)
+    buf.gyro, buf.accel = (np.ascontiguousarray(x) for x in held_inputs(gyro, accel, config.input_hold))
+    buf.gyro_w, buf.accel_w = np.ascontiguousarray(gyro), np.ascontiguousarray(accel)
+    loop = block_loop(config, init, source, buf)
     step = config.clone_every
+    while loop.a < m - 1 and not loop.stopped:
+        b = min(loop.a + step, m - 1)
+        loop.block(b, last=b == m - 1)
+    loop.close()
+    return loop.result(m)
 
-    def store(local: int) -> None:
-        R_all[local], v_all[local], p_all[local] = ekf.R, ekf.v, ekf.p
-        bg_all[local], ba_all[local] = ekf.b_g, ekf.b_a
 
-    store(0)
-    diag = np.diagonal(ekf.P)  # a live (read-only) view
-    var_blocks[0] = diag[_SIGMA_INDEX]
-    ekf.clone(0)
-    sup = _Supervisor(ekf, t, k0)
-    held = held_inputs(gyro, accel, config.input_hold)
-    loop = _loop_kernels if fast else _loop_numpy
-    loop(ekf, source, held, (gyro, accel), dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log, sup)
-    if sup.failed_from is not None:
-        for arr in (R_all, v_all, p_all, bg_all, ba_all):
-            arr[sup.failed_from:] = np.nan
-        var_blocks[(sup.failed_from + step - 1) // step:] = np.nan
-    # sample a+1..b carries the sigmas after its block (block index ceil(local / clone_every))
-    block_of = (np.arange(m) + step - 1) // step
-    sig_all = np.sqrt(np.maximum(var_blocks[block_of], 0.0))
-    updates = log.to_log(t)
-    return FilterResult(t=t[k0:], R=R_all, v=v_all, p=p_all, b_g=bg_all, b_a=ba_all, sigma_p=sig_all[:, 3:6],
-                        sigma_theta=sig_all[:, 0:3], sigma_b_g=sig_all[:, 6:9], sigma_b_a=sig_all[:, 9:12],
-                        updates=updates, stats=ekf.stats, config=config)
+class _Buffers:
+    """What a block loop reads and writes: the inputs (absolute sample index; ``gyro``/``accel``
+    held as ``EkfConfig.input_hold`` says, ``gyro_w``/``accel_w`` raw for the network window),
+    the per-sample results (local rows from ``init.index``), the per-block variances and the
+    update log. :func:`run_filter` sizes them once; :class:`OnlineFilter` grows them as samples
+    arrive (the loops look them up on every block, so a reallocation between blocks is safe)."""
+
+    def __init__(self, rows: int, config: EkfConfig, logs: bool):
+        self.step, self.upd = int(config.clone_every), int(config.update_every)
+        self.logs = logs
+        self.t = self.dt = self.gyro = self.accel = self.gyro_w = self.accel_w = np.empty(0)
+        self.R_all = np.empty((rows, 3, 3))
+        self.v_all, self.p_all = np.empty((rows, 3)), np.empty((rows, 3))
+        self.bg_all, self.ba_all = np.empty((rows, 3)), np.empty((rows, 3))
+        # covariance diagonal (theta, p, b_g, b_a) after each block; sigmas formed once at the end
+        self.var_blocks = np.empty(((rows - 1 + self.step - 1) // self.step + 1, 12))
+        self.log = _UpdateRows(max(0, (rows - 1) // self.upd + 1) if logs else 0)
+
+    def grow_rows(self, rows: int) -> None:
+        """Room for at least ``rows`` result rows (contents kept)."""
+        if rows <= len(self.R_all):
+            return
+        rows = max(rows, 2 * len(self.R_all))
+        for name in ("R_all", "v_all", "p_all", "bg_all", "ba_all"):
+            setattr(self, name, _grown(getattr(self, name), rows))
+        self.var_blocks = _grown(self.var_blocks, (rows - 1 + self.step - 1) // self.step + 1)
+        if self.logs:
+            self.log.grow(max(0, (rows - 1) // self.upd + 1))
+
+
+def _grown(arr: np.ndarray, n: int) -> np.ndarray:
+    """``arr`` with room for ``n`` rows (the first ``len(arr)`` kept, the rest uninitialised)."""
+    if n <= len(arr):
+        return arr
+    out = np.empty((n, *arr.shape[1:]), dtype=arr.dtype)
+    out[: len(arr)] = arr
+    return out
 
 
 def _add_diagonal(cov, value: float):
@@ -353,103 +378,149 @@ class _Supervisor:
         return True
 
 
-def _loop_numpy(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log, sup):
-    """The block loop on the numpy reference path (see :func:`run_filter`)."""
-    c = ekf.config
-    step, upd, win = c.clone_every, c.update_every, c.window
-    uses_frame = bool(getattr(source, "uses_frame", False))
-    uses_window = bool(getattr(source, "uses_window", True))
-    (gyro, accel), (gyro_w, accel_w) = held, raw
-    diag = np.diagonal(ekf.P)
-    a, blk = 0, 0
-    while a < m - 1:
-        b = min(a + step, m - 1)
-        Rs, vs, ps = ekf.propagate(gyro[k0 + a:k0 + b], accel[k0 + a:k0 + b], dt[k0 + a:k0 + b])
-        R_all[a + 1:b + 1], v_all[a + 1:b + 1], p_all[a + 1:b + 1] = Rs, vs, ps
-        bg_all[a + 1:b + 1], ba_all[a + 1:b + 1] = ekf.b_g, ekf.b_a
-        if b % step == 0:
+def block_loop(config: EkfConfig, init: InitialState, source, buf: _Buffers, eager: bool = False):
+    """The filter's block loop over ``buf`` from ``init``: the compiled kernels when
+    ``CloningEkf.use_kernels``, else the numpy reference path. ``eager`` fuses a measurement as
+    soon as it is made instead of at the start of the next block (the same operations in the
+    same order; the online filter reports the updated state at once)."""
+    ekf = CloningEkf(config, init.R, init.v, init.p, init.b_g, init.b_a)
+    cls = _KernelLoop if ekf.use_kernels else _NumpyLoop
+    return cls(ekf, source, buf, int(init.index), eager)
+
+
+class _NumpyLoop:
+    """The block loop on the numpy reference path (see :func:`run_filter`): :meth:`block`
+    propagates from ``a`` to ``b``, clones, measures and updates; :meth:`close` ends the run;
+    :meth:`result` assembles the :class:`FilterResult`."""
+
+    def __init__(self, ekf: CloningEkf, source, buf: _Buffers, k0: int, eager: bool = False):
+        c = ekf.config
+        self.ekf, self.source, self.buf, self.k0, self.eager = ekf, source, buf, k0, eager
+        self.step, self.upd, self.win = c.clone_every, c.update_every, c.window
+        self.uses_frame = bool(getattr(source, "uses_frame", False))
+        self.uses_window = bool(getattr(source, "uses_window", True))
+        self.a, self.blk, self.stopped = 0, 0, False
+        self._store(0)
+        self.diag = np.diagonal(ekf.P)  # a live (read-only) view
+        buf.var_blocks[0] = self.diag[_SIGMA_INDEX]
+        ekf.clone(0)
+        self.sup = _Supervisor(ekf, buf.t, k0)
+
+    def _store(self, local: int) -> None:
+        ekf, buf = self.ekf, self.buf
+        buf.R_all[local], buf.v_all[local], buf.p_all[local] = ekf.R, ekf.v, ekf.p
+        buf.bg_all[local], buf.ba_all[local] = ekf.b_g, ekf.b_a
+
+    def block(self, b: int, last: bool = False) -> None:
+        ekf, buf, c, k0, a = self.ekf, self.buf, self.ekf.config, self.k0, self.a
+        Rs, vs, ps = ekf.propagate(buf.gyro[k0 + a:k0 + b], buf.accel[k0 + a:k0 + b], buf.dt[k0 + a:k0 + b])
+        buf.R_all[a + 1:b + 1], buf.v_all[a + 1:b + 1], buf.p_all[a + 1:b + 1] = Rs, vs, ps
+        buf.bg_all[a + 1:b + 1], buf.ba_all[a + 1:b + 1] = ekf.b_g, ekf.b_a
+        if b % self.step == 0:
             ekf.clone(b)
-            if source is not None and b % upd == 0 and b >= win:
-                i = b - win
-                if uses_window:
-                    x, R_yaw = network_frame(gyro_w[k0 + i:k0 + b], accel_w[k0 + i:k0 + b], R_all[i:b])
+            if self.source is not None and b % self.upd == 0 and b >= self.win:
+                i = b - self.win
+                if self.uses_window:
+                    x, R_yaw = network_frame(buf.gyro_w[k0 + i:k0 + b], buf.accel_w[k0 + i:k0 + b], buf.R_all[i:b])
                 else:
-                    x, R_yaw = None, heading_frame(R_all[i])
-                out = _measure(source, uses_frame, x, R_yaw, k0 + i, k0 + b)
+                    x, R_yaw = None, heading_frame(buf.R_all[i])
+                out = _measure(self.source, self.uses_frame, x, R_yaw, k0 + i, k0 + b)
                 if out is None:
                     ekf.stats.skipped += 1
                 else:
                     z, cov = out
-                    ungated = sup.ungated(b)
+                    ungated = self.sup.ungated(b)
                     if c.meas_cov_add > 0.0:
                         cov = _add_diagonal(cov, c.meas_cov_add)
                     res = ekf.update(i, b, z, cov, ungated=ungated)
-                    log.add(k0 + i, k0 + b, z, cov, res)
+                    buf.log.add(k0 + i, k0 + b, z, cov, res)
                     if res.status == ACCEPTED:
                         ekf.stats.ungated += ungated
-                        R_all[b], v_all[b], p_all[b] = ekf.R, ekf.v, ekf.p
-                        bg_all[b], ba_all[b] = ekf.b_g, ekf.b_a
-                    sup.after_update(b, ekf.stats.forced)
-        blk += 1
-        var_blocks[blk] = diag[_SIGMA_INDEX]
-        if sup.diverged(b, force=b == m - 1):
+                        self._store(b)
+                    self.sup.after_update(b, ekf.stats.forced)
+        self.blk += 1
+        buf.var_blocks[self.blk] = self.diag[_SIGMA_INDEX]
+        if self.sup.diverged(b, force=last):
+            self.stopped = True
             return
-        a = b
+        self.a = b
+
+    def close(self) -> None:
+        """End of the stream (nothing waits on the numpy path)."""
+
+    def result(self, m: int) -> FilterResult:
+        """The :class:`FilterResult` of local samples ``[0, m)``."""
+        buf, sup, step, k0 = self.buf, self.sup, self.step, self.k0
+        rows = [arr[:m] for arr in (buf.R_all, buf.v_all, buf.p_all, buf.bg_all, buf.ba_all)]
+        n_blocks = (m - 1 + step - 1) // step
+        var_blocks = buf.var_blocks[:n_blocks + 1]
+        if sup.failed_from is not None:
+            for arr in rows:
+                arr[sup.failed_from:] = np.nan
+            var_blocks[(sup.failed_from + step - 1) // step:] = np.nan
+        # sample a+1..b carries the sigmas after its block (block index ceil(local / clone_every))
+        block_of = (np.arange(m) + step - 1) // step
+        sig_all = np.sqrt(np.maximum(var_blocks[block_of], 0.0))
+        t = buf.t[:k0 + m]
+        R_all, v_all, p_all, bg_all, ba_all = rows
+        return FilterResult(t=t[k0:], R=R_all, v=v_all, p=p_all, b_g=bg_all, b_a=ba_all, sigma_p=sig_all[:, 3:6],
+                            sigma_theta=sig_all[:, 0:3], sigma_b_g=sig_all[:, 6:9], sigma_b_a=sig_all[:, 9:12],
+                            updates=buf.log.to_log(t), stats=self.ekf.stats, config=self.ekf.config)
 
 
-def _loop_kernels(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all, ba_all, var_blocks, log, sup):
+class _KernelLoop(_NumpyLoop):
     """The same loop through the compiled kernels, one call per block: the update waiting from
     the previous block (its measurement read from, its innovation written into the log's row),
     propagation, result rows, clone, variances and, before a measurement, the network window
     (``kernels.network_window`` reproduces ``network_frame``; a test compares them). The
     runner's clones are held by construction, so the slot check of :meth:`CloningEkf.update`
     is not repeated here."""
-    c = ekf.config
-    step, upd, win, n_clones = c.clone_every, c.update_every, c.window, c.n_clones
-    uses_frame = bool(getattr(source, "uses_frame", False))
-    uses_window = bool(getattr(source, "uses_window", True))
-    gyro, accel = (np.ascontiguousarray(x) for x in held)
-    gyro_w, accel_w = (np.ascontiguousarray(x) for x in raw)
-    noise, fej, scale = ekf.kernel_noise(), bool(c.first_estimates), float(c.meas_cov_scale)
-    P, g = ekf.P, ekf.g
-    var_index = _SIGMA_INDEX.astype(np.int64)
-    no_x, no_R_yaw = np.empty((6, 0), dtype=np.float32), np.empty((3, 3))
-    values, codes, log_i, log_j = log.values, log.code, log.i, log.j
-    no_z, no_cov = np.zeros(3), np.zeros((3, 3))
-    pending, si, sj, z, cov = -1, 0, 0, no_z, no_cov  # the update waiting for the next call
-    gate_pending, ungated_pending, pending_b = 0.0, False, 0
-    # outcome counting and the gate choice happen in the kernel (kernels.fuse), on these counters
-    st = ekf.stats
-    counters = np.array([st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run],
-                        dtype=np.int64)
-    gate_chi2 = kernels.NO_GATE if c.gate_chi2 is None else float(c.gate_chi2)
-    cov_add = float(c.meas_cov_add)
-    max_gated = int(c.max_gated_in_a_row)
-    fuse_and_run_block, measure_fn = kernels.fuse_and_run_block, getattr(source, "measure", None)
-    a, blk = 0, 0
-    while a < m - 1:
-        b = min(a + step, m - 1)
-        blk += 1
+
+    def __init__(self, ekf: CloningEkf, source, buf: _Buffers, k0: int, eager: bool = False):
+        super().__init__(ekf, source, buf, k0, eager)
+        c = ekf.config
+        self.n_clones = c.n_clones
+        self.noise, self.fej, self.scale = ekf.kernel_noise(), bool(c.first_estimates), float(c.meas_cov_scale)
+        self.var_index = _SIGMA_INDEX.astype(np.int64)
+        self.no_x, self.no_R_yaw = np.empty((6, 0), dtype=np.float32), np.empty((3, 3))
+        self.no_z, self.no_cov = np.zeros(3), np.zeros((3, 3))
+        # the update waiting for the next call
+        self.pending, self.si, self.sj, self.z, self.cov = -1, 0, 0, self.no_z, self.no_cov
+        self.gate_pending, self.ungated_pending, self.pending_b = 0.0, False, 0
+        # outcome counting and the gate choice happen in the kernel (kernels.fuse), on these counters
+        st = ekf.stats
+        self.counters = np.array([st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run],
+                                 dtype=np.int64)
+        self.gate_chi2 = kernels.NO_GATE if c.gate_chi2 is None else float(c.gate_chi2)
+        self.cov_add = float(c.meas_cov_add)
+        self.max_gated = int(c.max_gated_in_a_row)
+        self.measure_fn = getattr(source, "measure", None)
+
+    def block(self, b: int, last: bool = False) -> None:
+        ekf, buf, k0, a, step, win = self.ekf, self.buf, self.k0, self.a, self.step, self.win
+        st, counters, log, sup = ekf.stats, self.counters, buf.log, self.sup
+        self.blk += 1
         clone = b % step == 0
-        slot = (b // step) % n_clones if clone else -1
-        measure = clone and source is not None and b % upd == 0 and b >= win
+        slot = (b // step) % self.n_clones if clone else -1
+        measure = clone and self.source is not None and b % self.upd == 0 and b >= win
         i = b - win
         if measure:  # a fresh array per window: a source may keep it
-            x = np.empty((6, win), dtype=np.float32) if uses_window else no_x
+            x = np.empty((6, win), dtype=np.float32) if self.uses_window else self.no_x
             R_yaw = np.empty((3, 3))
         else:
-            x, R_yaw = no_x, no_R_yaw
+            x, R_yaw = self.no_x, self.no_R_yaw
         reproject = (ekf._blocks + 1) % REORTHONORMALISE_EVERY == 0
         accepted_before = counters[kernels.N_ACCEPTED]
-        fuse_and_run_block(
-            pending, si, sj, scale, gate_pending, max_gated, counters, z, cov, values, codes, ekf.R, ekf.v, ekf.p,
-            ekf.b_g, ekf.b_a, ekf._v_prior, ekf._p_prior, gyro, accel, gyro_w, accel_w, dt, k0 + a, b - a, g, noise,
-            fej, P, R_all, v_all, p_all, bg_all, ba_all, a, slot, not reproject, ekf.clone_R, ekf.clone_p,
-            ekf.clone_R_fe, ekf.clone_p_fe, var_blocks, var_index, blk, i if measure else -1, x, R_yaw)
-        if pending >= 0:
-            st.ungated += int(ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
-            sup.after_update(pending_b, int(counters[kernels.N_FORCED]))
-        pending = -1
+        kernels.fuse_and_run_block(
+            self.pending, self.si, self.sj, self.scale, self.gate_pending, self.max_gated, counters, self.z, self.cov,
+            log.values, log.code, ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a, ekf._v_prior, ekf._p_prior, buf.gyro,
+            buf.accel, buf.gyro_w, buf.accel_w, buf.dt, k0 + a, b - a, ekf.g, self.noise, self.fej, ekf.P, buf.R_all,
+            buf.v_all, buf.p_all, buf.bg_all, buf.ba_all, a, slot, not reproject, ekf.clone_R, ekf.clone_p,
+            ekf.clone_R_fe, ekf.clone_p_fe, buf.var_blocks, self.var_index, self.blk, i if measure else -1, x, R_yaw)
+        if self.pending >= 0:
+            st.ungated += int(self.ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
+            sup.after_update(self.pending_b, int(counters[kernels.N_FORCED]))
+        self.pending = -1
         ekf.end_block()
         if clone:
             if reproject:
@@ -457,46 +528,70 @@ def _loop_kernels(ekf, source, held, raw, dt, k0, m, R_all, v_all, p_all, bg_all
             else:
                 ekf.clone_index[slot] = b
         if measure:
-            x = x if uses_window else None
-            out = measure_fn(x, k0 + i, k0 + b, R_yaw=R_yaw) if uses_frame else measure_fn(x, k0 + i, k0 + b)
-            if out is None:
-                ekf.stats.skipped += 1
-            else:
-                u = log.n
-                log.n = u + 1
-                log_i[u], log_j[u] = k0 + i, k0 + b
-                z, cov = out
-                try:
-                    z, cov = np.asarray(z, dtype=float).reshape(-1), np.ascontiguousarray(cov, dtype=float)
-                    if cov_add > 0.0:
-                        cov = _add_diagonal(cov, cov_add)
-                    shaped = z.shape == (3,) and cov.shape == (3, 3)
-                except (TypeError, ValueError):
-                    shaped = False
-                if shaped:  # logged and fused by the next call
-                    pending, si, sj, pending_b = u, (i // step) % n_clones, slot, b
-                    ungated_pending = sup.ungated(b)
-                    gate_pending = kernels.NO_GATE if ungated_pending else gate_chi2
-                else:  # not 3 and 3 x 3: rejected here, as CloningEkf.update does
-                    log.put(u, _as_shape(z, (3,), flatten=True), _as_shape(cov, (3, 3)))
-                    codes[u] = kernels.STATUS_INVALID_INPUT
-                    counters[kernels.N_INVALID] += 1
-                    z, cov = no_z, no_cov
-        if sup.diverged(b, force=b == m - 1 and pending < 0):
-            if pending >= 0:  # logged but never fused: not part of the record
-                log.n = pending
-                pending = -1
-            break
-        a = b
-    if pending >= 0:  # a measurement at the last sample
-        log.put(pending, z, cov)
+            self._measure(x if self.uses_window else None, R_yaw, i, b, slot)
+        if sup.diverged(b, force=last and self.pending < 0):
+            if self.pending >= 0:  # logged but never fused: not part of the record
+                log.n = self.pending
+                self.pending = -1
+            self.stopped = True
+            return
+        self.a = b
+        if self.eager and self.pending >= 0:
+            self._fuse_pending(final=last)
+
+    def _measure(self, x, R_yaw, i: int, b: int, slot: int) -> None:
+        """Ask the source for the window ``[i, b)``; a well-shaped answer waits to be fused."""
+        k0, log, ekf = self.k0, self.buf.log, self.ekf
+        fn = self.measure_fn
+        out = fn(x, k0 + i, k0 + b, R_yaw=R_yaw) if self.uses_frame else fn(x, k0 + i, k0 + b)
+        if out is None:
+            ekf.stats.skipped += 1
+            return
+        u = log.n
+        log.n = u + 1
+        log.i[u], log.j[u] = k0 + i, k0 + b
+        z, cov = out
+        try:
+            z, cov = np.asarray(z, dtype=float).reshape(-1), np.ascontiguousarray(cov, dtype=float)
+            if self.cov_add > 0.0:
+                cov = _add_diagonal(cov, self.cov_add)
+            shaped = z.shape == (3,) and cov.shape == (3, 3)
+        except (TypeError, ValueError):
+            shaped = False
+        if shaped:  # logged and fused by the next call
+            self.z, self.cov = z, cov
+            self.pending, self.si, self.sj, self.pending_b = u, (i // self.step) % self.n_clones, slot, b
+            self.ungated_pending = self.sup.ungated(b)
+            self.gate_pending = kernels.NO_GATE if self.ungated_pending else self.gate_chi2
+        else:  # not 3 and 3 x 3: rejected here, as CloningEkf.update does
+            log.put(u, _as_shape(z, (3,), flatten=True), _as_shape(cov, (3, 3)))
+            log.code[u] = kernels.STATUS_INVALID_INPUT
+            self.counters[kernels.N_INVALID] += 1
+            self.z, self.cov = self.no_z, self.no_cov
+
+    def _fuse_pending(self, final: bool) -> None:
+        """Fuse the waiting measurement now (the end of the stream, or ``eager``), into result
+        row ``a``; at the end, the last divergence check."""
+        ekf, buf, counters, log = self.ekf, self.buf, self.counters, self.buf.log
+        log.put(self.pending, self.z, self.cov)
         accepted_before = counters[kernels.N_ACCEPTED]
-        kernels.fuse(P, si, sj, fej, scale, gate_pending, max_gated, counters, ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a,
-                     ekf.clone_R, ekf.clone_p, ekf.clone_R_fe, ekf.clone_p_fe, values, codes, pending, R_all, v_all,
-                     p_all, bg_all, ba_all, a, var_index, var_blocks, blk)
-        st.ungated += int(ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
-        sup.diverged(a, force=True)
-    (st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run) = (int(n) for n in counters)
+        kernels.fuse(ekf.P, self.si, self.sj, self.fej, self.scale, self.gate_pending, self.max_gated, counters,
+                     ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a, ekf.clone_R, ekf.clone_p, ekf.clone_R_fe, ekf.clone_p_fe,
+                     log.values, log.code, self.pending, buf.R_all, buf.v_all, buf.p_all, buf.bg_all, buf.ba_all,
+                     self.a, self.var_index, buf.var_blocks, self.blk)
+        ekf.stats.ungated += int(self.ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
+        self.pending = -1
+        if final:
+            self.sup.diverged(self.a, force=True)
+        else:  # what the next block's call would do after its fuse
+            self.sup.after_update(self.pending_b, int(counters[kernels.N_FORCED]))
+
+    def close(self) -> None:
+        if self.pending >= 0:  # a measurement at the last sample
+            self._fuse_pending(final=True)
+        st = self.ekf.stats
+        (st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, self.ekf._gated_run) = (
+            int(n) for n in self.counters)
 
 
 @dataclass
