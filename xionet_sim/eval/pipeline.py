@@ -148,15 +148,22 @@ it none diverged (ATE 2.8-48 m: the lever is not white noise, so this keeps the 
 rather than accurate; a lever state or a phone-displacement target is the real fix)."""
 
 
-def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bias: bool = True,
-            target: str = "target") -> tuple[TrajectoryResult, FilterResult]:
-    """The full pipeline on one sequence; the network input is built from the filter's attitude.
+@dataclass
+class EkfSetup:
+    """What :func:`run_ekf` runs the filter on: the sequence from its first valid sample, the
+    filter settings and the initial state (``static_start``: a still first second set the
+    gyro bias)."""
 
-    ``config`` defaults to :func:`ekf_config_for`. With ``static_bias`` a still start (the first
-    second; ``filter.priors.static_start_gyro_bias``) initialises the gyro bias and its sigma.
-    ``target="imu"`` initialises and scores the IMU's own trajectory (the oracle rung that asks
-    whether the filter can follow its own sensor) instead of the odometry target.
-    """
+    part: ImuSequence
+    config: EkfConfig
+    init: InitialState
+    static_start: bool
+
+
+def ekf_setup(seq: ImuSequence, config: EkfConfig | None = None, static_bias: bool = True,
+              target: str = "target") -> EkfSetup:
+    """The benchmark's filter start on ``seq`` (see :func:`run_ekf`), shared with the online
+    odometer so that both start the same way."""
     from ..filter.priors import static_start_gyro_bias
 
     if seq.target_p is None or seq.gt_q is None:
@@ -172,12 +179,24 @@ def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bi
     if still is not None:
         init.b_g, sigma = still
         config = dataclasses.replace(config, init_sigma_gyro_bias=min(config.init_sigma_gyro_bias, sigma))
-    result = run_filter(part.t, part.gyro, part.accel, source, config, init)
+    return EkfSetup(part, config, init, still is not None)
+
+
+def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bias: bool = True,
+            target: str = "target") -> tuple[TrajectoryResult, FilterResult]:
+    """The full pipeline on one sequence; the network input is built from the filter's attitude.
+
+    ``config`` defaults to :func:`ekf_config_for`. With ``static_bias`` a still start (the first
+    second; ``filter.priors.static_start_gyro_bias``) initialises the gyro bias and its sigma.
+    ``target="imu"`` initialises and scores the IMU's own trajectory (the oracle rung that asks
+    whether the filter can follow its own sensor) instead of the odometry target.
+    """
+    setup = ekf_setup(seq, config, static_bias, target)
+    part = setup.part
+    result = run_filter(part.t, part.gyro, part.accel, source, setup.config, setup.init)
     p_ref = part.gt_p if target == "imu" else part.target_p
     traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), p_ref, part.valid,
-                            {"stats": result.stats, "static_start": still is not None})
-    return traj, result
-    traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), part.target_p, part.valid, {"stats": result.stats})
+                            {"stats": result.stats, "static_start": setup.static_start})
     return traj, result
 
 

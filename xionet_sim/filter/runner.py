@@ -27,6 +27,7 @@ from . import kernels
 from .ekf import (
     _SIGMA_INDEX,
     ACCEPTED,
+    EVOLVING_DIM,
     GATED,
     INVALID,
     REORTHONORMALISE_EVERY,
@@ -595,6 +596,130 @@ class _KernelLoop(_NumpyLoop):
 
 
 @dataclass
+class Estimate:
+    """The filter's state at the end of one block (every ``clone_every`` samples, 20 Hz at the
+    defaults): pose, velocity, biases and the evolving-state covariance ``P`` (15 x 15, order
+    attitude (world axes), velocity, position, gyro bias, accel bias), after the block's update
+    when it had one (``update``: ``"accepted"``, ``"gated"``, ``"invalid"``, or ``""``)."""
+
+    index: int
+    t: float
+    p: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    b_g: np.ndarray
+    b_a: np.ndarray
+    P: np.ndarray
+    update: str = ""
+
+
+class OnlineFilter:
+    """:func:`run_filter` one sample at a time: :meth:`push` takes samples as they arrive and
+    returns an :class:`Estimate` per completed block; :meth:`finish` closes the stream and
+    returns the :class:`FilterResult` that :func:`run_filter` gives on the same samples.
+
+    It runs the same block loop (the measurement fused as soon as it is made, not one block
+    later: the same operations in the same order), so the trajectory is the offline one to the
+    bit. Differences only where the offline run knows the end in advance: the divergence check
+    at the last sample. The filter starts at the first sample pushed (``init.index`` counts
+    samples pushed before it, which are kept for windows but not filtered). The history is kept
+    (about 50 kB per second of 200 Hz data) so that :meth:`finish` can return it whole.
+    """
+
+    def __init__(self, source: MeasurementSource | None, config: EkfConfig | None = None,
+                 init: InitialState | None = None, capacity: int = 4096):
+        if init is None:
+            raise FilterError("OnlineFilter: an InitialState is required (from_ground_truth or static_start)")
+        self.config = config or EkfConfig()
+        self.init = init
+        self.source = source
+        self.k0 = int(init.index)
+        self.n = 0
+        self._cap = 0
+        self.buf = _Buffers(1, self.config, source is not None)
+        self._raw = (np.empty(0), np.empty(0))
+        self._grow(max(capacity, self.k0 + 2))
+        self.loop = None
+        self._midpoint = self.config.input_hold != "zero_order"
+
+    def _grow(self, cap: int) -> None:
+        buf = self.buf
+        buf.t = _grown(buf.t, cap)
+        buf.dt = _grown(buf.dt, cap)
+        buf.gyro_w, buf.accel_w = (_grown(x if x.ndim == 2 else np.empty((0, 3)), cap) for x in (buf.gyro_w, buf.accel_w))
+        buf.gyro, buf.accel = (_grown(x if x.ndim == 2 else np.empty((0, 3)), cap) for x in (buf.gyro, buf.accel))
+        buf.grow_rows(cap - self.k0)
+        self._cap = cap
+        if getattr(self, "loop", None) is not None:
+            self.loop.sup.t = buf.t
+
+    def push(self, t: float, gyro, accel) -> list[Estimate]:
+        """One IMU sample (time s, gyro rad/s (3,), specific force m/s^2 (3,)): the estimates of
+        the blocks it completes (none or one)."""
+        g = np.asarray(gyro, dtype=float).reshape(3)
+        f = np.asarray(accel, dtype=float).reshape(3)
+        t = float(t)
+        n, buf = self.n, self.buf
+        if not (np.isfinite(g).all() and np.isfinite(f).all() and np.isfinite(t)):
+            raise FilterError(f"OnlineFilter.push: sample {n}: fields 'gyro'/'accel'/'t' contain NaN or Inf")
+        if n and not t > buf.t[n - 1]:
+            raise FilterError(f"OnlineFilter.push: sample {n}: field 't' = {t!r} is not after {buf.t[n - 1]!r}")
+        if n + 1 > self._cap:
+            self._grow(2 * self._cap)
+            buf = self.buf
+        buf.t[n] = t
+        buf.gyro_w[n], buf.accel_w[n] = g, f
+        buf.gyro[n], buf.accel[n] = g, f
+        if n:
+            buf.dt[n - 1] = t - buf.t[n - 1]
+            if self._midpoint:  # held_inputs' (x_k + x_{k+1}) / 2, the same operations
+                for held, raw in ((buf.gyro, buf.gyro_w), (buf.accel, buf.accel_w)):
+                    held[n - 1] = raw[n - 1] + raw[n]
+                    held[n - 1] *= 0.5
+        self.n = n + 1
+        if self.n <= self.k0:
+            return []
+        if self.loop is None:
+            self.loop = block_loop(self.config, self.init, self.source, buf, eager=True)
+        out = []
+        loop, step = self.loop, self.config.clone_every
+        while not loop.stopped and loop.a + step <= self.n - 1 - self.k0:
+            loop.block(loop.a + step)
+            if not loop.stopped:
+                out.append(self._estimate(loop.a))
+        return out
+
+    def _estimate(self, b: int) -> Estimate:
+        buf, ekf = self.buf, self.loop.ekf
+        log = buf.log
+        j = log.j[log.n - 1] if log.n else -1
+        update = str(_STATUS_OF_CODE[log.code[log.n - 1]]) if log.n and j == self.k0 + b else ""
+        return Estimate(index=self.k0 + b, t=float(buf.t[self.k0 + b]), p=buf.p_all[b].copy(),
+                        q=frames.rotmat_to_quat(buf.R_all[b]), v=buf.v_all[b].copy(), b_g=buf.bg_all[b].copy(),
+                        b_a=buf.ba_all[b].copy(), P=ekf.P[:EVOLVING_DIM, :EVOLVING_DIM].copy(), update=update)
+
+    @property
+    def diverged(self) -> str:
+        """Why the filter stopped ('' while it runs)."""
+        return self.loop.ekf.stats.diverged if self.loop is not None and self.loop.stopped else ""
+
+    def finish(self) -> FilterResult:
+        """End of the stream: the last partial block, then the whole run's :class:`FilterResult`."""
+        m = self.n - self.k0
+        if m < 2 or self.loop is None:
+            raise FilterError(f"OnlineFilter.finish: {self.n} sample(s) pushed; the filter needs at least 2 after "
+                              f"the initial state's index {self.k0}")
+        loop = self.loop
+        if not loop.stopped:
+            if loop.a < m - 1:
+                loop.block(m - 1, last=True)
+            else:  # the last block ended on the last sample: the offline run's forced check there
+                loop.sup.diverged(loop.a, force=True)
+        loop.close()
+        return loop.result(m)
+
+
+@dataclass
 class Strapdown:
     """A dead-reckoned trajectory (samples ``[init.index, N)``)."""
 
@@ -706,10 +831,12 @@ __all__ = [
     "ACCEPTED",
     "GATED",
     "INVALID",
+    "Estimate",
     "FilterResult",
     "GroundTruthSource",
     "InitialState",
     "MeasurementSource",
+    "OnlineFilter",
     "Strapdown",
     "UpdateLog",
     "dead_reckoning",
