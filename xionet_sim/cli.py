@@ -28,6 +28,7 @@ COMMAND_MODULES = (
     "models",
     "train",
     "bench",
+    "online",
 )
 
 

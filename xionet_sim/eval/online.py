@@ -410,6 +410,13 @@ class Odometer:
             raise ModelError(f"odometer: backend {backend!r} is not one of {BACKENDS}")
         return cls(load_models(path, backend, threads), config, init)
 
+    def start(self, init: InitialState, config: EkfConfig | None = None) -> None:
+        """Start the filter from ``init`` (and ``config``) before the first sample."""
+        if self.filter is not None or self._waiting:
+            raise ModelError("odometer: start() must come before the first sample")
+        self.config = config or self.config
+        self.filter = OnlineFilter(self.source, self.config, init)
+
     @property
     def platforms(self) -> list[str]:
         return self.source.platforms

@@ -1,0 +1,118 @@
+"""``xionet-sim run`` (the online odometer over a recorded sequence, TUM trajectory out) and
+``xionet-sim export`` (a run's classifier and experts as ONNX)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help="run the trained odometer (classifier + experts + EKF) over a sequence, "
+                                          "sample by sample, and write its trajectory in TUM format")
+    p.add_argument("--model", required=True, type=Path,
+                   help="a benchmark run directory, a 'train' run directory (best.pt) or an ONNX export")
+    p.add_argument("--input", required=True, type=Path,
+                   help="a sequence file (.h5), a dataset store, or a dataset in a layout 'data info' reads")
+    p.add_argument("--sequence", help="which sequence of a store or dataset (default: its first)")
+    p.add_argument("--out", required=True, type=Path, help="TUM trajectory file to write (t x y z qx qy qz qw)")
+    p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    p.add_argument("--init", choices=("auto", "ground-truth", "static"), default="auto",
+                   help="filter start: from ground truth as the benchmark does (auto: when the sequence has it), "
+                        "or from a still first second")
+    p.add_argument("--threads", type=int, default=1, help="intra-op threads of the network backend (default 1)")
+    p.set_defaults(func=run_handler)
+
+    e = subparsers.add_parser("export", help="export a run's classifier and experts to ONNX")
+    e.add_argument("--model", required=True, type=Path, help="a benchmark run directory or a 'train' run directory")
+    e.add_argument("--out", required=True, type=Path, help="directory for the .onnx files and onnx.json")
+    e.set_defaults(func=export_handler)
+
+
+def read_input(path: Path, name: str | None = None):
+    """One sequence from a sequence file, a store, or a dataset layout the readers know."""
+    from ..data import formats
+    from ..data.store import DatasetStore, read_sequence
+    from ..errors import ConfigError, StoreError
+
+    if not path.exists():
+        raise StoreError(f"{path}: no such file or folder")
+    if DatasetStore.is_store(path):
+        store = DatasetStore(path)
+        names = store.names()
+        if not names:
+            raise StoreError(f"{path}: the store holds no sequences")
+        if name is not None and name not in names:
+            raise ConfigError(f"{path}: no sequence '{name}' (option --sequence); it holds {', '.join(names[:10])}")
+        return store.load(name or names[0])
+    fmt = formats.detect_format(path)
+    if path.is_file() and path.suffix in (".h5", ".hdf5") and fmt is None:
+        return read_sequence(path)
+    if fmt is None:
+        raise ConfigError(f"{path}: not a store, a sequence file or a known dataset layout ({', '.join(formats.names())})")
+    result = formats.read_dataset(formats.get_format(fmt), path)
+    seqs = {s.name: s for s in result.sequences}
+    if not seqs:
+        raise StoreError(f"{path}: no readable sequence ({result.summary()})")
+    if name is not None and name not in seqs:
+        raise ConfigError(f"{path}: no sequence '{name}' (option --sequence); it holds {', '.join(sorted(seqs)[:10])}")
+    return seqs[name] if name else result.sequences[0]
+
+
+def write_tum(path: Path, t, p, q_wxyz) -> int:
+    """A TUM trajectory (``t x y z qx qy qz qw``: TUM's quaternion is scalar-last), atomically;
+    samples with a non-finite pose (a diverged filter) are left out. Returns the rows written."""
+    import numpy as np
+
+    from ..data.store import atomic_path
+
+    rows = np.column_stack([t, p, q_wxyz[:, 1:4], q_wxyz[:, 0]])
+    rows = rows[np.isfinite(rows).all(axis=1)]
+    with atomic_path(path, ".txt") as tmp:
+        np.savetxt(tmp, rows, fmt="%.9f", header="t x y z qx qy qz qw", comments="# ")
+    return len(rows)
+
+
+def run_handler(args) -> int:
+    from ..errors import ConfigError
+    from ..eval.online import Odometer
+    from ..eval.pipeline import ekf_config_for, ekf_setup
+
+    seq = read_input(args.input, args.sequence)
+    has_gt = seq.target_p is not None and seq.gt_q is not None
+    if args.init == "ground-truth" and not has_gt:
+        raise ConfigError(f"{args.input}: --init ground-truth, but sequence '{seq.name}' has no ground-truth pose")
+    config = ekf_config_for(seq)
+    odo = Odometer.from_run(args.model, backend=args.backend, config=config, threads=args.threads)
+    if has_gt and args.init != "static":
+        setup = ekf_setup(seq, config)  # the benchmark's start: its trajectory is the offline pipeline's
+        seq = setup.part
+        odo.start(setup.init, setup.config)
+        how = "ground truth at the first valid sample"
+    else:
+        how = "static start (first second at rest)"
+    t0 = time.perf_counter()
+    odo.push_many(seq.t, seq.gyro, seq.accel)
+    result = odo.finish()
+    seconds = time.perf_counter() - t0
+    n = write_tum(args.out, result.t, result.p, result.q)
+    duration = float(seq.t[-1] - seq.t[0])
+    print(f"{seq.name}: {len(seq.t)} samples ({duration:.1f} s), {len(result.updates.i)} updates "
+          f"({result.stats.accepted} accepted), start: {how}, backend {args.backend}")
+    if odo.decisions:
+        counts = {p: sum(k == i for _, k, _ in odo.decisions) for i, p in enumerate(odo.platforms)}
+        print("  routed windows: " + ", ".join(f"{p} {c}" for p, c in counts.items()))
+    if result.stats.diverged:
+        print(f"  filter diverged at {result.stats.diverged_at_s:.1f} s: {result.stats.diverged}")
+    print(f"  {seconds:.2f} s wall ({duration / max(seconds, 1e-9):.1f}x real time); wrote {n} poses to {args.out}")
+    return 0
+
+
+def export_handler(args) -> int:
+    from ..eval.online import export_onnx, load_run
+
+    run = load_run(args.model)
+    manifest = export_onnx(run, args.out)
+    print(f"exported {'classifier + ' if run.classifier is not None else ''}{len(run.experts)} expert(s) "
+          f"({', '.join(run.platforms)}) to {args.out}; manifest {manifest.name}")
+    return 0
