@@ -152,6 +152,11 @@ def test_bad_samples_and_layouts_are_named(runs, tmp_path, seq):
         f.push(0.0, seq.gyro[1], seq.accel[1])
     with pytest.raises(FilterError, match="NaN"):
         f.push(0.01, [np.nan, 0, 0], seq.accel[1])
+    g = seq.gyro[1:30].copy()
+    g[12, 1] = np.inf
+    with pytest.raises(FilterError, match="sample 13"):
+        f.push_many(seq.t[1:30], g, seq.accel[1:30])
+    assert f.n == 13  # the good samples before it are kept
     with pytest.raises(ModelError, match="neither a benchmark run"):
         online.load_run(tmp_path)
     with pytest.raises(ModelError, match="backend"):
@@ -199,8 +204,11 @@ def test_cli_run_writes_tum_that_evo_reads(runs, seq, tmp_path, routed_offline, 
     path = tmp_path / "seq.h5"
     write_sequence(path, seq)
     offline = routed_offline[1]
-    for model, backend, tol in [(runs["bench"], "torch", 1e-8), (onnx_dir, "onnx", 1e-4)]:
-        tum = tmp_path / f"{backend}.txt"
+    cases = [(runs["bench"], "torch", 1e-8),  # the offline trajectory, up to the file's 9 decimals
+             (onnx_dir, "onnx", 1e-4),  # the exported files (dynamic batch)
+             (runs["bench"], "onnx", 1e-4)]  # exported in memory at batch 1
+    for k, (model, backend, tol) in enumerate(cases):
+        tum = tmp_path / f"{k}.txt"
         assert main(["run", "--model", str(model), "--input", str(path), "--out", str(tum), "--backend", backend]) == 0
         traj = read_tum_trajectory_file(str(tum))
         assert traj.num_poses == len(offline.t)

@@ -26,6 +26,8 @@ def register(subparsers) -> None:
     e = subparsers.add_parser("export", help="export a run's classifier and experts to ONNX")
     e.add_argument("--model", required=True, type=Path, help="a benchmark run directory or a 'train' run directory")
     e.add_argument("--out", required=True, type=Path, help="directory for the .onnx files and onnx.json")
+    e.add_argument("--batch", type=int, help="fix the batch size (1: the odometer's, a smaller and faster graph); "
+                                            "default: a dynamic batch axis")
     e.set_defaults(func=export_handler)
 
 
@@ -112,7 +114,7 @@ def export_handler(args) -> int:
     from ..eval.online import export_onnx, load_run
 
     run = load_run(args.model)
-    manifest = export_onnx(run, args.out)
+    manifest = export_onnx(run, args.out, args.batch)
     print(f"exported {'classifier + ' if run.classifier is not None else ''}{len(run.experts)} expert(s) "
           f"({', '.join(run.platforms)}) to {args.out}; manifest {manifest.name}")
     return 0

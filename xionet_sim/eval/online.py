@@ -227,8 +227,8 @@ class OnnxModels:
 
     @classmethod
     def from_run(cls, run: RunModels, threads: int = 1) -> OnnxModels:
-        """Export ``run`` in memory and load it (no files written)."""
-        clf, experts = _export_bytes(run)
+        """Export ``run`` in memory (batch 1) and load it (no files written)."""
+        clf, experts = _export_bytes(run, batch=1)
         heads = covariance_heads(run)
         return cls(run.platforms, [experts[p] for p in run.platforms], clf, run.fixed_covs, threads, run.origin,
                    [heads[p] for p in run.platforms])
@@ -247,6 +247,12 @@ class OnnxModels:
     def expert(self, k: int) -> tuple[np.ndarray, np.ndarray | None]:
         self.experts[k].run_with_iobinding(self._bindings[k])
         return self._disp[0].astype(float), self._cov[0].astype(float) if self.heads[k] else None
+
+
+def onnxruntime_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("onnxruntime") is not None
 
 
 def _onnxruntime():
@@ -269,10 +275,13 @@ def _diag_embed_symbolic(g, x, offset, dim1, dim2):
     return g.op("Mul", col, eye)
 
 
-def _export_one(module: torch.nn.Module, f, outputs: list[str], W: int = windows.WINDOW) -> None:
+def _export_one(module: torch.nn.Module, f, outputs: list[str], batch: int | None = None,
+                W: int = windows.WINDOW) -> None:
+    """``module`` as ONNX into ``f``: a dynamic batch axis, or a fixed ``batch`` (the graph's
+    shape arithmetic then folds away: ~half the nodes, ~15 % faster for the odometer's 1)."""
     torch.onnx.register_custom_op_symbolic("aten::diag_embed", _diag_embed_symbolic, ONNX_OPSET)
-    x = torch.zeros(2, 6, W)
-    axes = {"x": {0: "batch"}, **{name: {0: "batch"} for name in outputs}}
+    x = torch.zeros(batch or 2, 6, W)
+    axes = None if batch else {"x": {0: "batch"}, **{name: {0: "batch"} for name in outputs}}
     try:
         import onnx  # noqa: F401 -- the exporter needs it; say so in our words
     except ImportError:
@@ -292,14 +301,14 @@ def covariance_heads(run: RunModels) -> dict[str, bool]:
     return heads
 
 
-def _export_bytes(run: RunModels) -> tuple[bytes | None, dict[str, bytes]]:
+def _export_bytes(run: RunModels, batch: int | None = None) -> tuple[bytes | None, dict[str, bytes]]:
     import warnings
 
     def one(module, outputs):
         buf = io.BytesIO()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            _export_one(module, buf, outputs)
+            _export_one(module, buf, outputs, batch)
         return buf.getvalue()
 
     heads = covariance_heads(run)
@@ -320,12 +329,15 @@ class _DispOnly(torch.nn.Module):
         return disp, torch.zeros(disp.shape[0], 3, 3) + 0.0 * disp.sum()
 
 
-def export_onnx(run: RunModels, out: str | Path) -> Path:
+def export_onnx(run: RunModels, out: str | Path, batch: int | None = None) -> Path:
     """Write the run's classifier and experts as ONNX (``x [B, 6, 200]`` in; ``logits``, or
-    ``disp`` and ``cov``, out) and :data:`MANIFEST`; each file written atomically."""
+    ``disp`` and ``cov``, out; ``B`` dynamic, or fixed to ``batch``) and :data:`MANIFEST`; each
+    file written atomically."""
+    if batch is not None and batch < 1:
+        raise ModelError(f"ONNX export: field 'batch' is {batch}, expected >= 1 (or none: dynamic)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    clf, experts = _export_bytes(run)
+    clf, experts = _export_bytes(run, batch)
     files = {}
     for p, blob in experts.items():
         files[p] = f"expert_{p}.onnx"
@@ -338,7 +350,8 @@ def export_onnx(run: RunModels, out: str | Path) -> Path:
     write_json_atomic(out / MANIFEST, {
         "format": 1, "platforms": run.platforms, "classifier": None if clf is None else "classifier.onnx",
         "experts": files, "fixed_covs": {p: c.tolist() for p, c in run.fixed_covs.items()},
-        "covariance_head": has_cov, "opset": ONNX_OPSET, "input": "x [batch, 6, 200] float32, network frame",
+        "covariance_head": has_cov, "opset": ONNX_OPSET, "batch": batch or "dynamic",
+        "input": "x [batch, 6, 200] float32, network frame",
         "origin": run.origin,
     })
     return out / MANIFEST
@@ -442,9 +455,12 @@ class Odometer:
 
     def push_many(self, t, gyro, accel) -> list[Estimate]:
         """Samples ``t (n,)``, ``gyro (n, 3)``, ``accel (n, 3)`` in order."""
-        out = []
-        for k in range(len(t)):
+        out, k = [], 0
+        while self.filter is None and k < len(t):  # a static start still gathering its second
             out.extend(self.push(t[k], gyro[k], accel[k]))
+            k += 1
+        if k < len(t):
+            out.extend(self.filter.push_many(t[k:], gyro[k:], accel[k:]))
         return out
 
     def finish(self) -> FilterResult:

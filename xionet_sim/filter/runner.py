@@ -605,25 +605,34 @@ class Estimate:
     index: int
     t: float
     p: np.ndarray
-    q: np.ndarray
+    R: np.ndarray
     v: np.ndarray
     b_g: np.ndarray
     b_a: np.ndarray
     P: np.ndarray
     update: str = ""
 
+    @property
+    def q(self) -> np.ndarray:
+        """Attitude as a scalar-first quaternion (w, x, y, z)."""
+        return frames.rotmat_to_quat(self.R)
+
 
 class OnlineFilter:
-    """:func:`run_filter` one sample at a time: :meth:`push` takes samples as they arrive and
-    returns an :class:`Estimate` per completed block; :meth:`finish` closes the stream and
-    returns the :class:`FilterResult` that :func:`run_filter` gives on the same samples.
+    """:func:`run_filter` one sample at a time: :meth:`push` (or :meth:`push_many`) takes
+    samples as they arrive and returns an :class:`Estimate` per completed block; :meth:`finish`
+    closes the stream and returns the :class:`FilterResult` that :func:`run_filter` gives on
+    the same samples.
 
     It runs the same block loop (the measurement fused as soon as it is made, not one block
     later: the same operations in the same order), so the trajectory is the offline one to the
     bit. Differences only where the offline run knows the end in advance: the divergence check
     at the last sample. The filter starts at the first sample pushed (``init.index`` counts
-    samples pushed before it, which are kept for windows but not filtered). The history is kept
-    (about 50 kB per second of 200 Hz data) so that :meth:`finish` can return it whole.
+    samples pushed before it, which are kept for windows but not filtered). Samples are checked
+    (finite, time increasing) as they arrive, a bad one refused; the derived inputs (time steps, held inputs) are
+    formed a block at a time, vectorised, with the operations of :func:`held_inputs`. The
+    history is kept (about 50 kB per second of 200 Hz data) so that :meth:`finish` can return
+    it whole.
     """
 
     def __init__(self, source: MeasurementSource | None, config: EkfConfig | None = None,
@@ -634,56 +643,99 @@ class OnlineFilter:
         self.init = init
         self.source = source
         self.k0 = int(init.index)
-        self.n = 0
+        self.n = 0  # samples pushed
+        self._ready = 0  # samples whose derived inputs (dt, held) are formed, the last one provisionally
         self._cap = 0
-        self.buf = _Buffers(1, self.config, source is not None)
-        self._raw = (np.empty(0), np.empty(0))
-        self._grow(max(capacity, self.k0 + 2))
-        self.loop = None
+        self._step = int(self.config.clone_every)
         self._midpoint = self.config.input_hold != "zero_order"
+        self.buf = _Buffers(1, self.config, source is not None)
+        self.loop = None
+        self._grow(max(capacity, self.k0 + 2))
 
     def _grow(self, cap: int) -> None:
         buf = self.buf
-        buf.t = _grown(buf.t, cap)
-        buf.dt = _grown(buf.dt, cap)
-        buf.gyro_w, buf.accel_w = (_grown(x if x.ndim == 2 else np.empty((0, 3)), cap) for x in (buf.gyro_w, buf.accel_w))
-        buf.gyro, buf.accel = (_grown(x if x.ndim == 2 else np.empty((0, 3)), cap) for x in (buf.gyro, buf.accel))
+        buf.t, buf.dt = _grown(buf.t, cap), _grown(buf.dt, cap)
+        for name in ("gyro_w", "accel_w", "gyro", "accel"):
+            x = getattr(buf, name)
+            setattr(buf, name, _grown(x if x.ndim == 2 else np.empty((0, 3)), cap))
         buf.grow_rows(cap - self.k0)
         self._cap = cap
-        if getattr(self, "loop", None) is not None:
+        if self.loop is not None:
             self.loop.sup.t = buf.t
 
     def push(self, t: float, gyro, accel) -> list[Estimate]:
         """One IMU sample (time s, gyro rad/s (3,), specific force m/s^2 (3,)): the estimates of
         the blocks it completes (none or one)."""
-        g = np.asarray(gyro, dtype=float).reshape(3)
-        f = np.asarray(accel, dtype=float).reshape(3)
-        t = float(t)
-        n, buf = self.n, self.buf
-        if not (np.isfinite(g).all() and np.isfinite(f).all() and np.isfinite(t)):
-            raise FilterError(f"OnlineFilter.push: sample {n}: fields 'gyro'/'accel'/'t' contain NaN or Inf")
+        n = self.n
+        if n >= self._cap:
+            self._grow(2 * self._cap)
+        buf = self.buf
         if n and not t > buf.t[n - 1]:
             raise FilterError(f"OnlineFilter.push: sample {n}: field 't' = {t!r} is not after {buf.t[n - 1]!r}")
-        if n + 1 > self._cap:
-            self._grow(2 * self._cap)
-            buf = self.buf
-        buf.t[n] = t
-        buf.gyro_w[n], buf.accel_w[n] = g, f
-        buf.gyro[n], buf.accel[n] = g, f
-        if n:
-            buf.dt[n - 1] = t - buf.t[n - 1]
-            if self._midpoint:  # held_inputs' (x_k + x_{k+1}) / 2, the same operations
-                for held, raw in ((buf.gyro, buf.gyro_w), (buf.accel, buf.accel_w)):
-                    held[n - 1] = raw[n - 1] + raw[n]
-                    held[n - 1] *= 0.5
+        try:
+            buf.t[n], buf.gyro_w[n], buf.accel_w[n] = t, gyro, accel
+        except (TypeError, ValueError) as exc:
+            raise FilterError(f"OnlineFilter.push: sample {n}: fields 'gyro'/'accel' must be 3 numbers ({exc})") from None
+        if not (np.isfinite(buf.gyro_w[n]).all() and np.isfinite(buf.accel_w[n]).all() and np.isfinite(t)):
+            raise FilterError(f"OnlineFilter.push: sample {n}: fields 'gyro'/'accel'/'t' contain NaN or Inf")
         self.n = n + 1
+        if self.loop is not None and self.loop.a + self._step > n - self.k0:
+            return []  # no block completed: nothing else to do
+        return self._advance()
+
+    def push_many(self, t, gyro, accel) -> list[Estimate]:
+        """Samples ``t (k,)``, ``gyro (k, 3)``, ``accel (k, 3)`` in order: the estimates of the
+        blocks they complete."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        gyro, accel = np.asarray(gyro, dtype=float), np.asarray(accel, dtype=float)
+        k, n = len(t), self.n
+        if gyro.shape != (k, 3) or accel.shape != (k, 3):
+            raise FilterError(f"OnlineFilter.push_many: fields 'gyro' {gyro.shape} and 'accel' {accel.shape} must be "
+                              f"({k}, 3)")
+        if k == 0:
+            return []
+        steps = np.diff(t) if not n else np.diff(np.concatenate([[self.buf.t[n - 1]], t]))
+        if not np.all(steps > 0):
+            bad = n + int(np.flatnonzero(~(steps > 0))[0]) + (0 if n else 1)
+            raise FilterError(f"OnlineFilter.push_many: sample {bad}: field 't' is not increasing")
+        if n + k > self._cap:
+            self._grow(max(2 * self._cap, n + k))
+        buf = self.buf
+        buf.t[n:n + k], buf.gyro_w[n:n + k], buf.accel_w[n:n + k] = t, gyro, accel
+        self.n = n + k
+        return self._advance()
+
+    def _prepare(self) -> None:
+        """Check the samples pushed since the last call and form their time steps and held
+        inputs (the newest sample's held input is itself until its successor arrives)."""
+        s, n, buf = self._ready, self.n, self.buf
+        if s == n:
+            return
+        new = slice(s, n)
+        ok = np.isfinite(buf.gyro_w[new]).all(axis=1) & np.isfinite(buf.accel_w[new]).all(axis=1) & np.isfinite(buf.t[new])
+        if not ok.all():
+            bad = s + int(np.flatnonzero(~ok)[0])
+            self.n = bad  # the stream continues from the last good sample
+            raise FilterError(f"OnlineFilter: sample {bad}: fields 'gyro'/'accel'/'t' contain NaN or Inf")
+        lo = max(s - 1, 0)
+        buf.dt[lo:n - 1] = buf.t[lo + 1:n] - buf.t[lo:n - 1]
+        for held, raw in ((buf.gyro, buf.gyro_w), (buf.accel, buf.accel_w)):
+            held[lo:n] = raw[lo:n]
+            if self._midpoint:  # held_inputs' (x_k + x_{k+1}) / 2, the same operations
+                held[lo:n - 1] += raw[lo + 1:n]
+                held[lo:n - 1] *= 0.5
+        self._ready = n
+
+    def _advance(self) -> list[Estimate]:
+        """Run every block the samples pushed so far complete."""
         if self.n <= self.k0:
             return []
+        self._prepare()
         if self.loop is None:
-            self.loop = block_loop(self.config, self.init, self.source, buf, eager=True)
+            self.loop = block_loop(self.config, self.init, self.source, self.buf, eager=True)
         out = []
-        loop, step = self.loop, self.config.clone_every
-        while not loop.stopped and loop.a + step <= self.n - 1 - self.k0:
+        loop, step, last = self.loop, self._step, self.n - 1 - self.k0
+        while not loop.stopped and loop.a + step <= last:
             loop.block(loop.a + step)
             if not loop.stopped:
                 out.append(self._estimate(loop.a))
@@ -694,9 +746,9 @@ class OnlineFilter:
         log = buf.log
         j = log.j[log.n - 1] if log.n else -1
         update = str(_STATUS_OF_CODE[log.code[log.n - 1]]) if log.n and j == self.k0 + b else ""
-        return Estimate(index=self.k0 + b, t=float(buf.t[self.k0 + b]), p=buf.p_all[b].copy(),
-                        q=frames.rotmat_to_quat(buf.R_all[b]), v=buf.v_all[b].copy(), b_g=buf.bg_all[b].copy(),
-                        b_a=buf.ba_all[b].copy(), P=ekf.P[:EVOLVING_DIM, :EVOLVING_DIM].copy(), update=update)
+        return Estimate(index=self.k0 + b, t=float(buf.t[self.k0 + b]), p=buf.p_all[b].copy(), R=buf.R_all[b].copy(),
+                        v=buf.v_all[b].copy(), b_g=buf.bg_all[b].copy(), b_a=buf.ba_all[b].copy(),
+                        P=ekf.P[:EVOLVING_DIM, :EVOLVING_DIM].copy(), update=update)
 
     @property
     def diverged(self) -> str:
@@ -706,9 +758,10 @@ class OnlineFilter:
     def finish(self) -> FilterResult:
         """End of the stream: the last partial block, then the whole run's :class:`FilterResult`."""
         m = self.n - self.k0
-        if m < 2 or self.loop is None:
+        if m < 2:
             raise FilterError(f"OnlineFilter.finish: {self.n} sample(s) pushed; the filter needs at least 2 after "
                               f"the initial state's index {self.k0}")
+        self._advance()
         loop = self.loop
         if not loop.stopped:
             if loop.a < m - 1:
