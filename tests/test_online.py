@@ -209,7 +209,8 @@ def test_cli_run_writes_tum_that_evo_reads(runs, seq, tmp_path, routed_offline, 
              (runs["bench"], "onnx", 1e-4)]  # exported in memory at batch 1
     for k, (model, backend, tol) in enumerate(cases):
         tum = tmp_path / f"{k}.txt"
-        assert main(["run", "--model", str(model), "--input", str(path), "--out", str(tum), "--backend", backend]) == 0
+        auto = [] if k == 1 else ["--backend", backend]  # an export picks onnx by itself
+        assert main(["run", "--model", str(model), "--input", str(path), "--out", str(tum), *auto]) == 0
         traj = read_tum_trajectory_file(str(tum))
         assert traj.num_poses == len(offline.t)
         np.testing.assert_allclose(traj.timestamps, offline.t, atol=1e-9)

@@ -16,7 +16,8 @@ def register(subparsers) -> None:
                    help="a sequence file (.h5), a dataset store, or a dataset in a layout 'data info' reads")
     p.add_argument("--sequence", help="which sequence of a store or dataset (default: its first)")
     p.add_argument("--out", required=True, type=Path, help="TUM trajectory file to write (t x y z qx qy qz qw)")
-    p.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
+                   help="network runtime (auto: onnx for an ONNX export, else torch)")
     p.add_argument("--init", choices=("auto", "ground-truth", "static"), default="auto",
                    help="filter start: from ground truth as the benchmark does (auto: when the sequence has it), "
                         "or from a still first second")
@@ -77,9 +78,11 @@ def write_tum(path: Path, t, p, q_wxyz) -> int:
 
 def run_handler(args) -> int:
     from ..errors import ConfigError
-    from ..eval.online import Odometer
+    from ..eval.online import MANIFEST, Odometer
     from ..eval.pipeline import ekf_config_for, ekf_setup
 
+    if args.backend == "auto":
+        args.backend = "onnx" if (args.model / MANIFEST).is_file() else "torch"
     seq = read_input(args.input, args.sequence)
     has_gt = seq.target_p is not None and seq.gt_q is not None
     if args.init == "ground-truth" and not has_gt:
