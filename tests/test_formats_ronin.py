@@ -184,3 +184,76 @@ def test_bad_files_raise_one_clear_error(tmp_path, case):
     assert "\n" not in msg and fname in msg and str(d) in msg
     if field:
         assert f"field '{field}'" in msg
+
+
+def _ronin_gyro_integration(ts, gyro, init_q):
+    """RoNIN's ``data_utils.gyro_integration``, transcribed: first-order steps of q_dot = 0.5 Omega(w) q."""
+    out = np.zeros((gyro.shape[0], 4))
+    out[0] = init_q
+    for i in range(1, gyro.shape[0]):
+        w = gyro[i - 1]
+        omega = 0.5 * np.array([[0, -w[0], -w[1], -w[2]], [w[0], 0, w[2], -w[1]],
+                                [w[1], -w[2], 0, w[0]], [w[2], w[1], -w[0], 0]])
+        out[i] = out[i - 1] + omega @ out[i - 1] * (ts[i] - ts[i - 1])
+        out[i] /= np.linalg.norm(out[i])
+    return out
+
+
+def _ronin_load(seq_dir: Path, max_ori_error=20.0, grv_only=False):
+    """RoNIN's ``select_orientation_source`` + ``GlobSpeedSequence.load``, with scipy quaternions."""
+    info = json.loads((seq_dir / "info.json").read_text())
+    ori_errors = np.array([info["gyro_integration_error"], info["grv_ori_error"], info["ekf_ori_error"]])
+    names = ["gyro_integration", "game_rv", "ekf"]
+    with h5py.File(seq_dir / "data.hdf5", "r") as f:
+        sources = {"game_rv": np.copy(f["synced/game_rv"]), "ekf": np.copy(f["pose/ekf_ori"])}
+        sources["gyro_integration"] = _ronin_gyro_integration(
+            np.copy(f["synced/time"]), f["synced/gyro_uncalib"][()] - np.array(info["imu_init_gyro_bias"]), sources["game_rv"][0])
+        min_id = 1 if grv_only or ori_errors[1] < max_ori_error else int(np.argmin(ori_errors))
+        gyro = f["synced/gyro_uncalib"][()] - np.array(info["imu_init_gyro_bias"])
+        acce = np.array(info["imu_acce_scale"]) * (f["synced/acce"][()] - np.array(info["imu_acce_bias"]))
+        init_tango_ori = f["pose/tango_ori"][0]
+
+    def anchor(ori):
+        rot = Rotation.from_quat(ori[:, [1, 2, 3, 0]])
+        init = Rotation.from_quat(init_tango_ori[[1, 2, 3, 0]]) * Rotation.from_quat(np.array(info["start_calibration"])[[1, 2, 3, 0]])
+        return init * rot[0].inv() * rot
+
+    return info, names[min_id], {k: anchor(v) for k, v in sources.items()}, gyro, acce
+
+
+def test_export_info_holds_the_true_biases_and_measured_orientation_errors(tmp_path):
+    """A biased sensor with a drifting game rotation vector, exported and read back the way
+    RoNIN's own loader reads it: the calibration keys remove the true biases, and each
+    orientation error is what that source really is against the true attitude."""
+    n = 1200
+    base = make_sequence(n=n, seed=4, name="sim_biased")
+    frac = np.linspace(0.0, 1.0, n)[:, None]
+    gyro_bias = np.array([0.01, -0.008, 0.003]) + 2e-4 * frac
+    accel_bias = np.array([0.05, -0.03, 0.08]) + 1e-3 * frac
+    drift_deg = 3.0
+    world = Rotation.from_euler("z", 0.9)  # game_rv's arbitrary yaw
+    truth = Rotation.from_quat(base.gt_q[:, [1, 2, 3, 0]])
+    device = world * truth * Rotation.from_euler("z", np.radians(drift_deg) * frac)
+    seq = base.replace(gyro=base.gyro + gyro_bias, accel=base.accel + accel_bias,
+                       device_q=_wxyz(device), body_p=base.gt_p, body_q=base.gt_q,
+                       extras={"gt_gyro_bias": gyro_bias, "gt_accel_bias": accel_bias})
+    ronin.write([seq], tmp_path / "out")
+    info, source, oris, gyro, acce = _ronin_load(tmp_path / "out" / "sim_biased")
+    np.testing.assert_allclose(info["imu_init_gyro_bias"], gyro_bias[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(info["imu_end_gyro_bias"], gyro_bias[-1], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(info["imu_acce_bias"], accel_bias[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(gyro, base.gyro + (gyro_bias - gyro_bias[0]), atol=1e-12)
+    np.testing.assert_allclose(acce, base.accel + (accel_bias - accel_bias[0]), atol=1e-12)
+    measured = {k: float(np.degrees((truth.inv() * oris[k]).magnitude()).max()) for k in oris}
+    assert measured["game_rv"] == pytest.approx(drift_deg, abs=1e-6)
+    assert info["grv_ori_error"] == pytest.approx(measured["game_rv"], abs=1e-5)
+    assert info["gyro_integration_error"] == pytest.approx(measured["gyro_integration"], abs=1e-5)
+    assert info["gyro_integration_error"] > 0.01  # white gyro noise integrated: not free
+    assert info["ekf_ori_error"] == pytest.approx(measured["ekf"], abs=1e-5) and measured["ekf"] < 1e-6
+    assert source == "game_rv"  # under RoNIN's max_ori_error of 20 degrees
+    # a drift beyond RoNIN's limit sends its loader to the source with the smallest stated error
+    bad = seq.replace(name="sim_drifting", device_q=_wxyz(world * truth * Rotation.from_euler("z", np.radians(25.0) * frac)))
+    ronin.write([bad], tmp_path / "out2")
+    info2, source2, oris2, _, _ = _ronin_load(tmp_path / "out2" / "sim_drifting")
+    assert info2["grv_ori_error"] == pytest.approx(25.0, abs=1e-5) and source2 == "ekf"
+    assert np.degrees((truth.inv() * oris2[source2]).magnitude()).max() < 1e-6

@@ -114,3 +114,34 @@ def test_bad_files_raise_one_clear_error(tmp_path, case):
     assert "\n" not in msg and str(truth["dir"]) in msg
     if field:
         assert f"field '{field}'" in msg
+
+
+def test_export_writes_imu_samples_the_way_tlios_filter_reads_them(tmp_path):
+    """imu_samples_0.csv parsed as TLIO's ``DataIO.load_all`` does (pandas, header line, ns
+    timestamps * 1e-3 -> us, gyro columns 2:5, accel 5:8, first 50 samples skipped), then
+    calibrated as its ``from_offline_calib`` / ``calibrate_raw`` do with calibration.json."""
+    pd = pytest.importorskip("pandas", reason="TLIO's loader reads the csv with pandas")
+    seq = make_sequence(n=500, seed=5, name="walk_csv")
+    seq = seq.replace(t=1234.5 + seq.t)
+    tlio.write([seq], tmp_path / "out")
+    d = tmp_path / "out" / "walk_csv"
+    imu_data = pd.read_csv(d / "imu_samples_0.csv")
+    assert imu_data.shape == (500, 8)
+    ts_all = np.copy(imu_data.iloc[:, 0]) * 1e-3  # microseconds, as TLIO
+    gyr_all = np.copy(imu_data.iloc[:, 2:5])
+    acc_all = np.copy(imu_data.iloc[:, 5:8])
+    idx_start = 50
+    np.testing.assert_allclose(ts_all[idx_start:] * 1e-6, seq.t[idx_start:], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(gyr_all[idx_start:], seq.gyro[idx_start:])
+    np.testing.assert_array_equal(acc_all[idx_start:], seq.accel[idx_start:])
+    calib = json.loads((d / "calibration.json").read_text())
+    accel_scale_inv = np.linalg.inv(np.array(calib["Accelerometer"]["Model"]["RectificationMatrix"]))
+    gyro_scale_inv = np.linalg.inv(np.array(calib["Gyroscope"]["Model"]["RectificationMatrix"]))
+    acc_cal = accel_scale_inv @ acc_all.T - np.array(calib["Accelerometer"]["Bias"]["Offset"])[:, None]
+    gyr_cal = gyro_scale_inv @ gyr_all.T - np.array(calib["Gyroscope"]["Bias"]["Offset"])[:, None]
+    # the filter's input and the npy the network and the evaluation read describe the same IMU
+    data = np.load(d / "imu0_resampled.npy")
+    np.testing.assert_allclose(data[:, 0] * 1e-6, ts_all * 1e-6, rtol=0, atol=1e-9)
+    R_vio = Rotation.from_quat(data[:, -10:-6])
+    np.testing.assert_allclose(R_vio.apply(gyr_cal.T), data[:, 1:4], atol=1e-12)
+    np.testing.assert_allclose(R_vio.apply(acc_cal.T), data[:, 4:7], atol=1e-12)

@@ -216,6 +216,15 @@ def test_sequence_contract_and_determinism():
     for key in ("cadence_hz", "step_length_m", "speed_mps", "height_m", "placements", "imu", "person_seed"):
         assert key in a.meta
     assert a.meta["imu"] == "phone" and a.meta["native_rate_hz"] == 100.0
+    # the error model's true biases travel with the sequence (exports fill calibration from them)
+    for key in ("gt_gyro_bias", "gt_accel_bias"):
+        assert a.extras[key].shape == (len(a), 3) and np.array_equal(a.extras[key], b.extras[key]), key
+    R = frames.quat_to_rotmat(a.gt_q)
+    rate = np.array([frames.so3_log(R[i].T @ R[i + 1]) for i in range(len(a) - 1)]) / np.diff(a.t)[:, None]
+    mid = lambda x: 0.5 * (x[1:] + x[:-1])
+    raw_offset = np.linalg.norm((mid(a.gyro) - rate).mean(axis=0))
+    compensated = np.linalg.norm((mid(a.gyro) - mid(a.extras["gt_gyro_bias"]) - rate).mean(axis=0))
+    assert compensated < 0.3 * raw_offset, (compensated, raw_offset)
 
 
 def test_device_orientation_tracks_tilt_and_drifts_in_yaw():

@@ -274,11 +274,12 @@ def test_simulate_sequence_contract_and_determinism():
     assert a.platform == "quadruped" and a.meta["robot"] == "go2" and a.meta["imu_preset"] == "mems"
     assert a.source["simulator"] == "xionet_sim.quadruped" and a.source["seed"] == 7
     assert abs(a.rate_hz - 200.0) < 1e-6 and len(a) == 801
-    for key, shape in {"trunk_p": 3, "trunk_q": 4, "contacts": 4, "command": 3}.items():
+    for key, shape in {"trunk_p": 3, "trunk_q": 4, "contacts": 4, "command": 3, "gt_gyro_bias": 3, "gt_accel_bias": 3}.items():
         assert a.extras[key].shape == (len(a), shape)
     assert a.extras["contacts"].dtype == bool
     for field in ("gyro", "accel", "gt_p", "gt_q", "gt_v"):
         assert np.array_equal(getattr(a, field), getattr(b, field))
+    assert np.array_equal(a.extras["gt_gyro_bias"], b.extras["gt_gyro_bias"]) and np.abs(a.extras["gt_gyro_bias"]).max() > 0
     c = simulate_sequence("go2", 4.0, 8, "mems", {"terrain": "rough"})
     assert not np.array_equal(a.accel, c.accel)
 

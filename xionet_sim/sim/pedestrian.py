@@ -307,7 +307,9 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "pho
         body_p=take(motion.body_p)[idx],
         body_q=take(motion.body_q)[idx],
         extras={"placement": take(motion.placement)[idx].astype(np.int16), "step_events": step_out,
-                "body_v": take(motion.body_v)[idx]},
+                "body_v": take(motion.body_v)[idx],
+                # the error model's true biases, sensor frame (the EuRoC reader's names)
+                "gt_gyro_bias": reading.truth["gyro_bias"], "gt_accel_bias": reading.truth["accel_bias"]},
         meta={
             "simulator": "pedestrian",
             "device": f"simulated phone ({spec.name})",

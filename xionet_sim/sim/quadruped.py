@@ -628,6 +628,9 @@ def episode_to_sequence(ep: Episode, name: str, mount: str, imu_model, meta: dic
         "trunk_q": frames.canonical(frames.normalize(ep.channel("trunk_quat")[idx])),
         "contacts": touch > CONTACT_THRESHOLD_N,
         "command": ep.command[idx],
+        # the error model's true biases, sensor frame (the EuRoC reader's names)
+        "gt_gyro_bias": reading.truth["gyro_bias"],
+        "gt_accel_bias": reading.truth["accel_bias"],
     }
     return ImuSequence(
         name=name, t=reading.t, gyro=reading.gyro, accel=reading.accel, platform="quadruped",

@@ -28,10 +28,18 @@ Mapping onto :class:`ImuSequence` (DESIGN.md: the pedestrian target is the body)
 * ``device_q`` <- the raw ``game_rv`` (the phone's own estimate, arbitrary yaw).
 
 The writer emits the same layout so that RoNIN's code loads simulated or converted data:
-calibrated IMU with zero biases and unit scales (``gyro_uncalib = gyro``), ``game_rv`` from
-``device_q`` (else ``gt_q``), ``start_calibration`` chosen so that RoNIN's re-anchoring gives
-back ``gt_q``, ``align_tango_to_body`` identity, ``magnet`` zeros, ``grav``/``linacce`` from
-``gt_q``, orientation errors 0 so that ``select_orientation_source`` picks ``game_rv``.
+``gyro_uncalib`` and ``acce`` are the sequence's IMU samples; ``imu_init_gyro_bias`` /
+``imu_end_gyro_bias`` / ``imu_acce_bias`` are the true sensor biases at the first / last
+sample where the sequence carries them (``extras["gt_gyro_bias"]``, ``extras["gt_accel_bias"]``:
+the simulators' error model, EuRoC's estimate), else zero; ``synced/gyro`` is
+``gyro_uncalib - imu_init_gyro_bias`` (what RoNIN's loader computes); unit scales;
+``game_rv`` from ``device_q`` (else ``gt_q``), ``start_calibration`` chosen so that RoNIN's
+re-anchoring of ``game_rv`` is exact at the first sample, ``align_tango_to_body`` identity,
+``magnet`` zeros, ``grav``/``linacce`` from ``gt_q``, ``pose/ekf_ori`` = ``gt_q``. The three
+orientation errors (``gyro_integration_error``, ``grv_ori_error``, ``ekf_ori_error``, which
+``select_orientation_source`` compares against its ``max_ori_error`` of 20) are measured:
+:func:`orientation_errors`, the largest angle in degrees between the orientation RoNIN's
+loader builds from each source and the sequence's true phone attitude ``gt_q``.
 RoNIN has no validity mask, so sequences with invalid ground truth are refused by the writer.
 """
 
@@ -280,6 +288,52 @@ def _require_finite(seq: ImuSequence, name: str, value) -> np.ndarray:
     return value
 
 
+def gyro_integration(t: np.ndarray, gyro: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """RoNIN's ``gyro_integration`` (``ronin/source/data_utils.py``): first-order quaternion
+    steps ``q_i = normalize(q_{i-1} + 0.5 q_{i-1} (0, gyro_{i-1}) dt)`` from ``q0`` (w, x, y, z)."""
+    out = np.empty((len(t), 4))
+    q = np.asarray(q0, dtype=float).copy()
+    out[0] = q
+    dts = np.diff(np.asarray(t, dtype=float))
+    for i, (w, dt) in enumerate(zip(np.asarray(gyro, dtype=float)[:-1].tolist(), dts.tolist(), strict=True), start=1):
+        qw, qx, qy, qz = q
+        wx, wy, wz = w
+        q = q + 0.5 * dt * np.array([-qx * wx - qy * wy - qz * wz, qw * wx + qy * wz - qz * wy,
+                                     qw * wy - qx * wz + qz * wx, qw * wz + qx * wy - qy * wx])
+        q /= np.linalg.norm(q)
+        out[i] = q
+    return out
+
+
+def anchored(ori: np.ndarray, tango_ori0: np.ndarray, start_cal: np.ndarray) -> np.ndarray:
+    """The orientation RoNIN's ``GlobSpeedSequence.load`` makes of a source:
+    ``tango_ori[0] * start_calibration * ori[0]^-1 * ori(t)``."""
+    rotor = frames.quat_multiply(frames.quat_multiply(tango_ori0, start_cal), frames.quat_conjugate(ori[0]))
+    return frames.quat_multiply(np.broadcast_to(rotor, ori.shape), ori)
+
+
+def orientation_errors(sources: dict[str, np.ndarray], truth: np.ndarray, tango_ori0: np.ndarray,
+                       start_cal: np.ndarray) -> dict[str, float]:
+    """Largest angle (deg, rounded to 1e-6) between each anchored source and the true attitude."""
+    out = {}
+    for key, ori in sources.items():
+        rel = frames.quat_multiply(frames.quat_conjugate(frames.normalize(truth)), frames.normalize(anchored(ori, tango_ori0, start_cal)))
+        angle = 2.0 * np.arctan2(np.linalg.norm(rel[:, 1:], axis=1), np.abs(rel[:, 0]))  # exact near 0, unlike arccos
+        out[key] = round(float(np.degrees(angle).max()), 6)
+    return out
+
+
+def _bias_ends(seq: ImuSequence, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(first, last) sample of ``extras[key]`` (an (N, 3) bias), zeros where it is absent."""
+    b = seq.extras.get(key)
+    if b is None:
+        return np.zeros(3), np.zeros(3)
+    b = _require_finite(seq, f"extras.{key}", b)
+    if b.shape != (len(seq), 3):
+        raise SequenceError(seq.name, f"extras.{key}", f"has shape {b.shape}, expected ({len(seq)}, 3)")
+    return b[0], b[-1]
+
+
 def write_sequence(seq: ImuSequence, seq_dir) -> None:
     seq_dir = Path(seq_dir)
     validate(seq)
@@ -295,19 +349,24 @@ def write_sequence(seq: ImuSequence, seq_dir) -> None:
     game_rv = _require_finite(seq, "device_q", seq.device_q) if seq.device_q is not None else att
     start_cal = frames.canonical(frames.normalize(frames.quat_multiply(frames.quat_conjugate(tango_ori[0]), att[0])))
     grav = frames.to_scipy(att).inv().apply(-frames.GRAVITY_WORLD)  # specific force of gravity, device frame
+    bg0, bg1 = _bias_ends(seq, "gt_gyro_bias")
+    ba0, _ = _bias_ends(seq, "gt_accel_bias")
+    gyro_cal = seq.gyro - bg0
+    errors = orientation_errors({"gyro_integration_error": gyro_integration(seq.t, gyro_cal, game_rv[0]),
+                                 "grv_ori_error": game_rv, "ekf_ori_error": att}, att, tango_ori[0], start_cal)
     n = len(seq)
     seq_dir.mkdir(parents=True, exist_ok=False)
     with h5py.File(seq_dir / DATA_FILE, "w", track_order=True) as f:
         s = f.create_group("synced")
         s.create_dataset("time", data=np.asarray(seq.t, dtype=np.float64), track_times=False)
-        s.create_dataset("gyro", data=seq.gyro, track_times=False)
+        s.create_dataset("gyro", data=gyro_cal, track_times=False)
         s.create_dataset("gyro_uncalib", data=seq.gyro, track_times=False)
         s.create_dataset("acce", data=seq.accel, track_times=False)
         s.create_dataset("magnet", data=np.zeros((n, 3)), track_times=False)
         s.create_dataset("game_rv", data=game_rv, track_times=False)
         s.create_dataset("rv", data=game_rv, track_times=False)
         s.create_dataset("grav", data=grav, track_times=False)
-        s.create_dataset("linacce", data=seq.accel - grav, track_times=False)
+        s.create_dataset("linacce", data=seq.accel - ba0 - grav, track_times=False)
         p = f.create_group("pose")
         p.create_dataset("tango_pos", data=tango_pos, track_times=False)
         p.create_dataset("tango_ori", data=tango_ori, track_times=False)
@@ -317,17 +376,15 @@ def write_sequence(seq: ImuSequence, seq_dir) -> None:
         "device": seq.meta.get("device", "unknown"),
         "length": seq.duration,
         "date": "",
-        "imu_init_gyro_bias": [0.0, 0.0, 0.0],
-        "imu_end_gyro_bias": [0.0, 0.0, 0.0],
-        "imu_acce_bias": [0.0, 0.0, 0.0],
+        "imu_init_gyro_bias": bg0.tolist(),
+        "imu_end_gyro_bias": bg1.tolist(),
+        "imu_acce_bias": ba0.tolist(),
         "imu_acce_scale": [1.0, 1.0, 1.0],
         "start_calibration": start_cal.tolist(),
         "end_calibration": start_cal.tolist(),
         "align_tango_to_body": IDENTITY,
         "start_frame": 0,
-        "gyro_integration_error": 0.0,
-        "grv_ori_error": 0.0,
-        "ekf_ori_error": 0.0,
+        **errors,
         "imu_reference_time": 0.0,
         "tango_reference_time": 0.0,
         "imu_time_offset": 0.0,

@@ -8,6 +8,8 @@ Layout::
     ROOT/<seq>/calibration.json                            IMU intrinsics (Accelerometer/Gyroscope
                                                            Bias.Offset, Model.RectificationMatrix,
                                                            T_Device_Imu)
+    ROOT/<seq>/imu_samples_0.csv                           the raw IMU stream TLIO's filter runs on
+                                                           (written by the writer; not read)
 
 Columns, as TLIO's ``imu0_resampled_description.json`` names them::
 
@@ -22,7 +24,16 @@ So the IMU columns are *not* in the sensor frame: the reader rotates them back w
 same attitude, ``gyro_s = R_wd^T gyro_w``, ``accel_s = R_wd^T accel_w``, and the writer does
 the inverse. (TLIO's calibration is applied as ``accelScaleInv @ raw - accelBias`` in its
 ``imu_calib.py``; the npy columns are already compensated, so calibration.json is metadata
-here and the writer emits identity/zero values.) Ground truth is the VIO pose of the device
+here and the writer emits identity/zero values.)
+
+``imu_samples_0.csv`` is what TLIO's EKF reads (``src/dataloader/data_io.py``,
+``DataIO.load_all``: ``pandas.read_csv``, so the first line is a header; column 0 is the
+timestamp in nanoseconds, ``* 1e-3`` gives its microseconds; column 1 temperature, unused;
+columns 2:5 the gyro, 5:8 the accelerometer, both raw in the IMU frame, which the filter
+calibrates with calibration.json's ``RectificationMatrix`` and ``Bias.Offset``). The writer
+emits the sequence's own IMU samples in the sensor frame (identity calibration, so the filter
+sees them unchanged), the timestamp rounded to the nanosecond and the temperature NaN (not
+simulated). Ground truth is the VIO pose of the device
 itself, so it goes to ``gt_*``; the platform is "pedestrian" (a headset/phone carried by a
 walker) unless ``platform=`` says otherwise.
 """
@@ -46,6 +57,10 @@ NAME = "tlio"
 NPY = "imu0_resampled.npy"
 DESCRIPTION = "imu0_resampled_description.json"
 CALIBRATION = "calibration.json"
+IMU_SAMPLES = "imu_samples_0.csv"
+IMU_SAMPLES_HEADER = ("#timestamp [ns],temperature [degC],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
+                      "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]")
+"""Header of imu_samples_0.csv as the TLIO release writes it (TLIO's loader skips the line)."""
 N_COLUMNS = 17
 US = 1e-6
 COLUMNS = [
@@ -232,6 +247,15 @@ def to_array(seq: ImuSequence) -> np.ndarray:
     return np.column_stack([np.asarray(seq.t) / US, R.apply(seq.gyro), R.apply(seq.accel), q_xyzw, seq.gt_p, v])
 
 
+def write_imu_samples(seq: ImuSequence, path) -> None:
+    """``imu_samples_0.csv``: integer nanoseconds, NaN temperature, gyro and accel in the sensor frame."""
+    ns = np.rint(np.asarray(seq.t, dtype=np.float64) * 1e9).astype(np.int64)
+    with open(path, "w", encoding="ascii", newline="\n") as fh:
+        fh.write(IMU_SAMPLES_HEADER + "\n")
+        values = np.column_stack([np.full(len(ns), np.nan), seq.gyro, seq.accel])
+        fh.writelines(f"{stamp}," + ",".join(repr(x) for x in row) + "\n" for stamp, row in zip(ns.tolist(), values.tolist(), strict=True))
+
+
 def write(seqs: Iterable[ImuSequence], out_dir, splits: dict[str, str] | None = None) -> list[Path]:
     """Write sequences and the three split lists into a new folder ``out_dir``, atomically.
 
@@ -254,6 +278,7 @@ def write(seqs: Iterable[ImuSequence], out_dir, splits: dict[str, str] | None = 
                 "t_end_us": float(arr[-1, 0]),
             })
             write_json_atomic(d / CALIBRATION, IDENTITY_CALIBRATION)
+            write_imu_samples(seq, d / IMU_SAMPLES)
             split = (splits or {}).get(seq.name) or seq.meta.get("split") or "train"
             if split not in lists:
                 raise SequenceError(seq.name, "split", f"is {split!r}, expected one of {list(SPLIT_FILES)}")
