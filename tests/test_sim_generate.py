@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,6 +192,52 @@ def test_ray_backend_is_optional(fake, tmp_path):
             generate(config(tmp_path / "r", sequences=1, backend="ray"), progress=False)
     else:
         pytest.skip("ray is installed; the missing-extra error cannot be exercised")
+
+
+def test_ray_backend_writes_the_store_the_process_backend_writes(fake, tmp_path, monkeypatch):
+    """A local Ray instance limited to 2 CPUs, started and stopped by generate: same files,
+    same manifest, byte for byte, as the process backend (in this process: the worker count
+    does not change the bytes, test_same_bytes_whatever_the_worker_count)."""
+    ray = pytest.importorskip("ray", reason="ray is not installed (the optional 'ray' extra); the Ray backend is untested here")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)  # a local instance, never a cluster the machine may know of
+    tests_dir = str(Path(__file__).resolve().parent)  # Ray's workers import the fake simulator from here
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (tests_dir, os.environ.get("PYTHONPATH")) if p))
+    by_process = generate(config(tmp_path / "proc", sequences=3, workers=1), progress=False)
+    by_ray = generate(config(tmp_path / "ray", sequences=3, workers=2, backend="ray"), progress=False)
+    assert not ray.is_initialized()  # the instance generate started ended with the call
+    assert gen.last_run(by_ray.root)["backend"] == "ray" and gen.last_run(by_ray.root)["generated"] == 3
+
+    def digest(root: Path) -> dict[str, str]:
+        files = sorted(p for p in root.rglob("*") if p.is_file() and p.name != gen.LAST_RUN)
+        return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+    assert digest(by_ray.root) == digest(by_process.root)
+    assert "manifest.json" in digest(by_ray.root) and len(digest(by_ray.root)) == 4
+
+
+def test_ray_joins_the_cluster_named_by_flag_or_environment(fake, tmp_path, monkeypatch, capsys):
+    """--ray-address, else $RAY_ADDRESS, goes to ray.init(address=...) without local resources;
+    a cluster that cannot be reached is one ConfigError naming the address, and leaves no store."""
+    ray = pytest.importorskip("ray", reason="ray is not installed (the optional 'ray' extra)")
+    calls = []
+
+    def unreachable(**kwargs):
+        calls.append(kwargs)
+        raise ConnectionError("no cluster answers")
+
+    monkeypatch.setattr(ray, "init", unreachable)
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setenv("RAY_ADDRESS", "ray://env-head:10001")
+    with pytest.raises(ConfigError, match=r"field 'ray_address' is 'ray://env-head:10001': cannot connect"):
+        generate(config(tmp_path / "a", sequences=1, backend="ray"), progress=False)
+    rc = main(["generate", "--platform", "fake", "--sequences", "1", "--duration", "3", "--imu", "mems", "--out",
+               str(tmp_path / "b"), "--backend", "ray", "--ray-address", "ray://flag-head:10001", "--no-progress"])
+    assert rc == 2 and "ray://flag-head:10001" in capsys.readouterr().err
+    assert calls == [{"address": "ray://env-head:10001", "log_to_driver": False},
+                     {"address": "ray://flag-head:10001", "log_to_driver": False}]
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(ConfigError, match="field 'ray_address'"):
+        generate(config(tmp_path / "c", sequences=1, backend="ray", ray_address=" "), progress=False)
 
 
 def test_registry_entry_points():

@@ -15,7 +15,8 @@ from pathlib import Path
 from ..config import parse_key_values
 from ..errors import ConfigError
 
-FLAG_FIELDS = ("platform", "sequences", "duration", "imu", "seed", "out", "workers", "backend", "max_attempts", "name_prefix")
+FLAG_FIELDS = ("platform", "sequences", "duration", "imu", "seed", "out", "workers", "backend", "max_attempts", "name_prefix",
+               "ray_address")
 
 
 def register(subparsers) -> None:
@@ -36,6 +37,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", help="store directory")
     p.add_argument("--workers", type=int, help="parallel simulator processes (default 1)")
     p.add_argument("--backend", choices=("process", "ray"), help="parallel backend (default process; ray needs xionet-sim[ray])")
+    p.add_argument("--ray-address", dest="ray_address", metavar="ADDRESS",
+                   help="with --backend ray: the cluster to join (ray://HEAD:10001, auto; default $RAY_ADDRESS, "
+                   "else a local instance with --workers CPUs); see docs/scaling.md")
     p.add_argument("--scenario", help="scenario family, passed to the simulator as option 'scenario'")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="simulator option (repeatable)")
     p.add_argument("--splits", type=float, nargs=3, metavar=("TRAIN", "VAL", "TEST"), help="split fractions (default 0.7 0.15 0.15)")

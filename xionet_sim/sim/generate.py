@@ -130,6 +130,10 @@ class GenerateConfig:
         max_attempts: runs per sequence before it is recorded as failed.
         name_prefix: sequence names are ``<prefix>_<index:05d>``; None uses the platform.
         overwrite: replace a store made with other parameters instead of refusing.
+        ray_address: with backend "ray", the cluster to run on (``ray.init(address=...)``:
+            "ray://head:10001", "auto", ...); None uses $RAY_ADDRESS, else starts a local
+            instance with ``workers`` CPUs that ends with the call. Not part of the
+            dataset's parameters: the bytes are the same wherever the jobs run.
     """
 
     platform: str = "go2"
@@ -145,6 +149,7 @@ class GenerateConfig:
     max_attempts: int = 3
     name_prefix: str | None = None
     overwrite: bool = False
+    ray_address: str | None = None
 
     def check(self) -> None:
         where = "generate"
@@ -163,6 +168,9 @@ class GenerateConfig:
             raise ConfigError(f"{where}: field 'workers' must be an integer >= 1, got {self.workers!r}")
         if self.backend not in ("process", "ray"):
             raise ConfigError(f"{where}: field 'backend' must be 'process' or 'ray', got {self.backend!r}")
+        if self.ray_address is not None and (not isinstance(self.ray_address, str) or not self.ray_address.strip()):
+            raise ConfigError(f"{where}: field 'ray_address' must be a Ray address such as 'ray://head:10001' or 'auto', "
+                              f"got {self.ray_address!r}")
         if not isinstance(self.max_attempts, int) or self.max_attempts < 1:
             raise ConfigError(f"{where}: field 'max_attempts' must be an integer >= 1, got {self.max_attempts!r}")
         fr = tuple(float(x) for x in self.splits)
@@ -470,7 +478,7 @@ def _run(tasks: list[Task], config: GenerateConfig, accept: Callable[[Outcome], 
     if not tasks:
         return
     if config.backend == "ray":
-        _run_ray(tasks, config.workers, accept)
+        _run_ray(tasks, config.workers, accept, config.ray_address)
     elif config.workers == 1:
         for task in tasks:
             accept(run_task(task))
@@ -505,13 +513,22 @@ def _run_processes(tasks: list[Task], workers: int, accept: Callable[[Outcome], 
         pool.shutdown(wait=True)
 
 
-def _run_ray(tasks: list[Task], workers: int, accept: Callable[[Outcome], None]) -> None:
+def _run_ray(tasks: list[Task], workers: int, accept: Callable[[Outcome], None], address: str | None = None) -> None:
+    """One Ray task per sequence. ``address`` (else $RAY_ADDRESS) connects to a running cluster,
+    whose workers must have this xionet-sim installed (docs/scaling.md); without one, a local
+    instance limited to ``workers`` CPUs is started and shut down when the call ends."""
     try:
         import ray
     except ModuleNotFoundError:
         raise ConfigError("generate: field 'backend' is 'ray' but ray is not installed; install the optional extra: pip install 'xionet-sim[ray]'") from None
+    address = address or os.environ.get("RAY_ADDRESS") or None
     started_here = not ray.is_initialized()
-    if started_here:
+    if started_here and address:
+        try:
+            ray.init(address=address, log_to_driver=False)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            raise ConfigError(f"generate: field 'ray_address' is {address!r}: cannot connect to a Ray cluster there ({exc})") from None
+    elif started_here:
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
         remote = ray.remote(num_cpus=1)(run_task)
