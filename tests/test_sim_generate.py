@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -184,14 +185,10 @@ def test_bad_option_stops_worker_runs_too(fake, tmp_path, monkeypatch):
     assert len(generate(config(tmp_path / "w", sequences=1), progress=False)) == 1
 
 
-def test_ray_backend_is_optional(fake, tmp_path):
-    try:
-        import ray  # noqa: F401
-    except ModuleNotFoundError:
-        with pytest.raises(ConfigError, match=r"xionet-sim\[ray\]"):
-            generate(config(tmp_path / "r", sequences=1, backend="ray"), progress=False)
-    else:
-        pytest.skip("ray is installed; the missing-extra error cannot be exercised")
+def test_ray_backend_is_optional(fake, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed (the dev extra installs it)
+    with pytest.raises(ConfigError, match=r"xionet-sim\[ray\]"):
+        generate(config(tmp_path / "r", sequences=1, backend="ray"), progress=False)
 
 
 def test_ray_backend_writes_the_store_the_process_backend_writes(fake, tmp_path, monkeypatch):
@@ -202,8 +199,8 @@ def test_ray_backend_writes_the_store_the_process_backend_writes(fake, tmp_path,
     monkeypatch.delenv("RAY_ADDRESS", raising=False)  # a local instance, never a cluster the machine may know of
     tests_dir = str(Path(__file__).resolve().parent)  # Ray's workers import the fake simulator from here
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (tests_dir, os.environ.get("PYTHONPATH")) if p))
-    by_process = generate(config(tmp_path / "proc", sequences=3, workers=1), progress=False)
-    by_ray = generate(config(tmp_path / "ray", sequences=3, workers=2, backend="ray"), progress=False)
+    by_process = generate(config(tmp_path / "proc", sequences=3, duration=2.0, workers=1), progress=False)
+    by_ray = generate(config(tmp_path / "ray", sequences=3, duration=2.0, workers=2, backend="ray"), progress=False)
     assert not ray.is_initialized()  # the instance generate started ended with the call
     assert gen.last_run(by_ray.root)["backend"] == "ray" and gen.last_run(by_ray.root)["generated"] == 3
 
@@ -238,6 +235,15 @@ def test_ray_joins_the_cluster_named_by_flag_or_environment(fake, tmp_path, monk
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
     with pytest.raises(ConfigError, match="field 'ray_address'"):
         generate(config(tmp_path / "c", sequences=1, backend="ray", ray_address=" "), progress=False)
+
+
+def test_a_ray_worker_with_other_versions_is_refused():
+    here = {"xionet_sim": "0.1.0", "numpy": "2.4.6", "mujoco": "4.1.0"}
+    gen.check_worker_versions(here, dict(here))
+    with pytest.raises(ConfigError, match=r"mujoco 4.0.0 there, 4.1.0 here"):
+        gen.check_worker_versions(here, {**here, "mujoco": "4.0.0"})
+    with pytest.raises(ConfigError, match=r"numpy missing there"):
+        gen.check_worker_versions(here, {"xionet_sim": "0.1.0", "mujoco": "4.1.0"})
 
 
 def test_registry_entry_points():

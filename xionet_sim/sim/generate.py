@@ -528,16 +528,33 @@ def _run_ray(tasks: list[Task], workers: int, accept: Callable[[Outcome], None],
             ray.init(address=address, log_to_driver=False)
         except (ConnectionError, ValueError, RuntimeError) as exc:
             raise ConfigError(f"generate: field 'ray_address' is {address!r}: cannot connect to a Ray cluster there ({exc})") from None
-    elif started_here:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    elif started_here:  # "local": a new instance even where `ray start` left a cluster on this machine
+        ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.remote(num_cpus=1)(run_task)
+        remote = ray.remote(num_cpus=1)(_ray_task)
         pending = [remote.remote(t) for t in tasks]
+        here = _versions()
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            accept(ray.get(done[0]))
+            outcome, there = ray.get(done[0])
+            check_worker_versions(here, there)
+            accept(outcome)
     finally:
         # the lifecycle policy for Ray: a local instance this call started (and its workers)
         # ends with the call, also on Ctrl-C or SIGTERM; a cluster the caller connected to stays
         if started_here:
             ray.shutdown()
+
+
+def _ray_task(task: Task) -> tuple[Outcome, dict[str, str]]:
+    """:func:`run_task` on a Ray worker, with the worker's versions of what decides the bytes."""
+    return run_task(task), _versions()
+
+
+def check_worker_versions(here: dict[str, str], there: dict[str, str]) -> None:
+    """ConfigError when a worker runs another xionet-sim, numpy, scipy, mujoco or h5py than
+    this process: its sequences could differ from the ones recorded under this fingerprint."""
+    diffs = [f"{k} {there.get(k, 'missing')} there, {v} here" for k, v in here.items() if there.get(k) != v]
+    if diffs:
+        raise ConfigError(f"generate: field 'ray_address': a Ray worker runs other versions ({'; '.join(diffs)}); "
+                          "install the same ones on every node (docs/scaling.md)")
