@@ -46,6 +46,7 @@ RoNIN has no validity mask, so sequences with invalid ground truth are refused b
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -53,6 +54,7 @@ import h5py
 import numpy as np
 
 from ... import frames
+from ..._numba import njit
 from ...errors import DataFormatError, SequenceError
 from ..sequence import ImuSequence, validate
 from ..store import write_json_atomic
@@ -291,17 +293,25 @@ def _require_finite(seq: ImuSequence, name: str, value) -> np.ndarray:
 def gyro_integration(t: np.ndarray, gyro: np.ndarray, q0: np.ndarray) -> np.ndarray:
     """RoNIN's ``gyro_integration`` (``ronin/source/data_utils.py``): first-order quaternion
     steps ``q_i = normalize(q_{i-1} + 0.5 q_{i-1} (0, gyro_{i-1}) dt)`` from ``q0`` (w, x, y, z)."""
-    out = np.empty((len(t), 4))
-    q = np.asarray(q0, dtype=float).copy()
-    out[0] = q
-    dts = np.diff(np.asarray(t, dtype=float))
-    for i, (w, dt) in enumerate(zip(np.asarray(gyro, dtype=float)[:-1].tolist(), dts.tolist(), strict=True), start=1):
-        qw, qx, qy, qz = q
-        wx, wy, wz = w
-        q = q + 0.5 * dt * np.array([-qx * wx - qy * wy - qz * wz, qw * wx + qy * wz - qz * wy,
-                                     qw * wy - qx * wz + qz * wx, qw * wz + qx * wy - qy * wx])
-        q /= np.linalg.norm(q)
-        out[i] = q
+    return _integrate(np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(gyro, dtype=np.float64),
+                      np.ascontiguousarray(q0, dtype=np.float64))
+
+
+@njit(cache=True)
+def _integrate(t, gyro, q0):  # numba's subset: compiled with the fast extra, plain Python without
+    out = np.empty((t.shape[0], 4))
+    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    out[0, 0], out[0, 1], out[0, 2], out[0, 3] = qw, qx, qy, qz
+    for i in range(1, t.shape[0]):
+        h = 0.5 * (t[i] - t[i - 1])
+        wx, wy, wz = gyro[i - 1, 0], gyro[i - 1, 1], gyro[i - 1, 2]
+        nw = qw + h * (-qx * wx - qy * wy - qz * wz)
+        nx = qx + h * (qw * wx + qy * wz - qz * wy)
+        ny = qy + h * (qw * wy - qx * wz + qz * wx)
+        nz = qz + h * (qw * wz + qx * wy - qy * wx)
+        norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        qw, qx, qy, qz = nw / norm, nx / norm, ny / norm, nz / norm
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = qw, qx, qy, qz
     return out
 
 
