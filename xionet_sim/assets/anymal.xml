@@ -4,8 +4,9 @@
   thigh and 0.33 m shank, position-controlled joints (80 N m limit, ANYdrive-like).
   Knees in the "X" configuration: front knees bend backwards (calf angle negative), hind knees
   forwards (calf angle positive). Joint axes as in go2.xml (hip about +x, thigh/calf about +y).
-  Sites: "imu" near the trunk centre, "phone_mount" on the top cover.
-  The ground is added by a scene file that includes this one.
+  Mechanics only: the IMU site (near the trunk centre), the phone mount (on the top cover), the
+  trunk-origin site and every sensor are added by xionet_sim.sim.robots.instrument at the poses
+  in the robot's RobotSpec; the ground is a scene file the robot is attached to (robots.compose).
 -->
 <mujoco model="anymal">
   <compiler angle="radian" autolimits="true"/>
@@ -25,9 +26,6 @@
       <freejoint name="root"/>
       <inertial pos="0 0 0" mass="35.0" diaginertia="0.19 1.12 1.17"/>
       <geom name="trunk" type="box" size="0.3 0.1 0.08" contype="1" rgba="0.2 0.2 0.22 1"/>
-      <site name="imu" pos="0.05 0 0.05"/>
-      <site name="phone_mount" pos="-0.1 0.03 0.081" quat="0.7071068 0 0 0.7071068" size="0.01"/>
-      <site name="trunk_origin" pos="0 0 0"/>
       <body name="payload" pos="0 0 0.09">
         <inertial pos="0 0 0" mass="0.001" diaginertia="1e-7 1e-7 1e-7"/>
       </body>
@@ -117,23 +115,4 @@
     <position name="RH_thigh" joint="RH_thigh_joint"/>
     <position name="RH_calf" joint="RH_calf_joint"/>
   </actuator>
-
-  <sensor>
-    <accelerometer name="imu_accel" site="imu"/>
-    <gyro name="imu_gyro" site="imu"/>
-    <framepos name="imu_pos" objtype="site" objname="imu"/>
-    <framequat name="imu_quat" objtype="site" objname="imu"/>
-    <framelinvel name="imu_linvel" objtype="site" objname="imu"/>
-    <accelerometer name="phone_accel" site="phone_mount"/>
-    <gyro name="phone_gyro" site="phone_mount"/>
-    <framepos name="phone_pos" objtype="site" objname="phone_mount"/>
-    <framequat name="phone_quat" objtype="site" objname="phone_mount"/>
-    <framelinvel name="phone_linvel" objtype="site" objname="phone_mount"/>
-    <framepos name="trunk_pos" objtype="site" objname="trunk_origin"/>
-    <framequat name="trunk_quat" objtype="site" objname="trunk_origin"/>
-    <touch name="LF_touch" site="LF_foot"/>
-    <touch name="RF_touch" site="RF_foot"/>
-    <touch name="LH_touch" site="LH_foot"/>
-    <touch name="RH_touch" site="RH_foot"/>
-  </sensor>
 </mujoco>

@@ -5,8 +5,10 @@
   Joint conventions (used by xionet_sim.sim.quadruped's inverse kinematics): hip abduction
   about +x, thigh and calf pitch about +y; positive thigh angle swings the foot backwards; the
   knee bends backwards (calf angle negative).
-  Sites: "imu" where the robot's own IMU sits, "phone_mount" a phone lying on the back plate.
-  The ground (plane, height field or slope) is added by a scene file that includes this one.
+  Mechanics only: the IMU site (where the robot's own IMU sits), the phone mount (a phone lying on
+  the back plate), the trunk-origin site and every sensor are added by
+  xionet_sim.sim.robots.instrument at the poses in the robot's RobotSpec; the ground (plane,
+  height field or slope) is a scene file the robot is attached to (robots.compose).
 -->
 <mujoco model="go2">
   <compiler angle="radian" autolimits="true"/>
@@ -29,9 +31,6 @@
       <freejoint name="root"/>
       <inertial pos="0 0 0" mass="15.0" diaginertia="0.03 0.16 0.18"/>
       <geom name="trunk" type="box" size="0.19 0.047 0.057" contype="1" rgba="0.8 0.8 0.82 1"/>
-      <site name="imu" pos="-0.0256 0 0.0423"/>
-      <site name="phone_mount" pos="-0.06 0.02 0.066" quat="0.7071068 0 0 0.7071068" size="0.01"/>
-      <site name="trunk_origin" pos="0 0 0"/>
       <body name="payload" pos="0 0 0.06">
         <inertial pos="0 0 0" mass="0.001" diaginertia="1e-7 1e-7 1e-7"/>
       </body>
@@ -124,23 +123,4 @@
     <position name="RR_thigh" joint="RR_thigh_joint"/>
     <position name="RR_calf" joint="RR_calf_joint" class="calf_act"/>
   </actuator>
-
-  <sensor>
-    <accelerometer name="imu_accel" site="imu"/>
-    <gyro name="imu_gyro" site="imu"/>
-    <framepos name="imu_pos" objtype="site" objname="imu"/>
-    <framequat name="imu_quat" objtype="site" objname="imu"/>
-    <framelinvel name="imu_linvel" objtype="site" objname="imu"/>
-    <accelerometer name="phone_accel" site="phone_mount"/>
-    <gyro name="phone_gyro" site="phone_mount"/>
-    <framepos name="phone_pos" objtype="site" objname="phone_mount"/>
-    <framequat name="phone_quat" objtype="site" objname="phone_mount"/>
-    <framelinvel name="phone_linvel" objtype="site" objname="phone_mount"/>
-    <framepos name="trunk_pos" objtype="site" objname="trunk_origin"/>
-    <framequat name="trunk_quat" objtype="site" objname="trunk_origin"/>
-    <touch name="FL_touch" site="FL_foot"/>
-    <touch name="FR_touch" site="FR_foot"/>
-    <touch name="RL_touch" site="RL_foot"/>
-    <touch name="RR_touch" site="RR_foot"/>
-  </sensor>
 </mujoco>

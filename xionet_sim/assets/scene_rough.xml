@@ -1,8 +1,8 @@
 <!-- Rough ground: a 40 m x 40 m height field (0.1 m cells) whose heights are written at load
      time from a seed (xionet_sim.sim.robots.rough_heights): bumps above z = 0 (at most 0.2 m)
-     that fade to zero at the field's border, where the flat floor at z = 0 takes over. "robot.xml" is supplied by the loader. -->
+     that fade to zero at the field's border, where the flat floor at z = 0 takes over. The robot is attached by
+     xionet_sim.sim.robots.compose. -->
 <mujoco>
-  <include file="robot.xml"/>
   <visual><headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.35 0.4 0.45" rgb2="0.25 0.3 0.35" width="512" height="512"/>
@@ -11,7 +11,7 @@
   </asset>
   <worldbody>
     <light pos="0 0 4" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="0" conaffinity="1" priority="1" friction="0.9 0.02 0.01"/>
+    <geom name="floor" type="plane" size="0 0 0.05" material="grid" rgba="0.25 0.25 0.28 1" contype="0" conaffinity="1" priority="1" friction="0.9 0.02 0.01"/>
     <geom name="terrain" type="hfield" hfield="terrain" pos="0 0 0" rgba="0.4 0.45 0.4 1" contype="0" conaffinity="1" priority="1" friction="0.9 0.02 0.01"/>
   </worldbody>
 </mujoco>

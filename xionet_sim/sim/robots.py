@@ -1,18 +1,23 @@
-"""Quadruped platforms: a registry of robot descriptions, scene loading and a Physics wrapper.
+"""Quadruped platforms: a registry of robot descriptions, scene composition and a Physics wrapper.
 
 A :class:`RobotSpec` says everything the gait controller needs to know about a robot (joint
-names per leg, link lengths, hip offsets, standing height, gait defaults); a user adds a robot
-with :func:`register_robot`. :func:`load_model` puts a robot into a scene (flat, rough height
-field, slope) and :class:`QuadrupedPhysics` offers named accessors (trunk pose, IMU readings,
-foot positions, contacts) so that controller code never indexes raw ``qpos``/``sensordata``
-(the dm_control suite's pattern).
+names per leg, link lengths, hip offsets, standing height, gait defaults, IMU mounting poses); a
+user adds a robot with :func:`register_robot`. :func:`compose` builds the episode's model through
+``mujoco.MjSpec``: the ground (:func:`ground_spec`: flat, rough height field, slope, with the
+episode's friction and tilt set on the spec), the robot attached to it (:func:`robot_spec`) and the
+robot's instruments (:func:`instrument`: IMU and phone-mount sites and every sensor the recorders
+read); :func:`load_model` compiles it. :class:`QuadrupedPhysics` offers named accessors (trunk
+pose, IMU readings, foot positions, contacts) so that controller code never indexes raw
+``qpos``/``sensordata`` (the dm_control suite's pattern).
 
 MJCF conventions a registered robot must follow (both bundled models do): a free-jointed
 trunk body; per leg a hip-abduction joint about +x, thigh and calf pitch joints about +y, a
-foot site at the foot-sphere centre with a ``touch`` sensor named ``<leg>_touch``; one
-position actuator per leg joint, in leg order hip, thigh, calf; for every IMU mount site
-``<mount>`` the sensors ``<mount>_accel``, ``<mount>_gyro``, ``<mount>_pos``, ``<mount>_quat``,
-``<mount>_linvel``; and ``trunk_pos``/``trunk_quat`` on a site at the trunk origin.
+foot site at the foot-sphere centre; one position actuator per leg joint, in leg order hip,
+thigh, calf; ``<option>`` with the physics timestep. :func:`instrument` adds the rest: a site per
+IMU mount at the pose in the robot's spec with the sensors ``<mount>_accel``, ``<mount>_gyro``,
+``<mount>_pos``, ``<mount>_quat``, ``<mount>_linvel``; ``trunk_pos``/``trunk_quat`` on a site at the
+trunk origin; a ``touch`` sensor ``<leg>_touch`` per foot site. A site or sensor the MJCF already
+defines (a robot whose mount poses are None) is kept as it is.
 """
 
 from __future__ import annotations
@@ -26,10 +31,20 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from ..errors import ConfigError, SimulationError
+from .mjspec import add_site_sensors, attach_at_world, compile_spec
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 TERRAINS = ("flat", "rough", "slope")
 SCENE_FILES = {name: ASSETS / f"scene_{name}.xml" for name in TERRAINS}
+
+TRUNK_ORIGIN_SITE = "trunk_origin"
+MJ_SITE_SIZE_M = (0.005, 0.005, 0.005)
+"""MuJoCo's default site size; a sphere site draws with the first component only."""
+_SENS = mujoco.mjtSensor
+MOUNT_SENSORS = (("accel", _SENS.mjSENS_ACCELEROMETER), ("gyro", _SENS.mjSENS_GYRO), ("pos", _SENS.mjSENS_FRAMEPOS),
+                 ("quat", _SENS.mjSENS_FRAMEQUAT), ("linvel", _SENS.mjSENS_FRAMELINVEL))
+"""Sensors on every IMU mount site, ``<mount>_<suffix>``, in ``sensordata`` order."""
+TRUNK_SENSORS = (("trunk_pos", _SENS.mjSENS_FRAMEPOS), ("trunk_quat", _SENS.mjSENS_FRAMEQUAT))
 
 ROUGH_CELL_M = 0.1
 """Height-field resolution of scene_rough.xml (40 m over 401 samples), m."""
@@ -51,6 +66,17 @@ class LegSpec:
     hip: tuple[float, float, float]
     abduction_offset: float
     knee_sign: int = -1
+
+
+@dataclass(frozen=True)
+class SitePose:
+    """Pose of a site in its body's frame: position (m), quaternion (w, x, y, z), and the
+    site's drawn size (m; it plays no part in the physics)."""
+
+    pos: tuple[float, float, float]
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    size: float = 0.005
+    """Radius the site is drawn with, m."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +112,10 @@ class RobotSpec:
     mass: float
     imu_site: str = "imu"
     phone_site: str = "phone_mount"
+    imu_pose: SitePose | None = None
+    """Where the robot's own IMU sits on the trunk; None: the MJCF defines the site."""
+    phone_pose: SitePose | None = None
+    """Where a phone lies on the trunk; None: the MJCF defines the site."""
     trunk_body: str = "trunk"
     payload_body: str = "payload"
     gait: GaitDefaults = field(default_factory=GaitDefaults)
@@ -122,6 +152,8 @@ GO2 = RobotSpec(
     standing_height=0.27,
     foot_radius=0.022,
     mass=22.0,
+    imu_pose=SitePose((-0.0256, 0.0, 0.0423)),
+    phone_pose=SitePose((-0.06, 0.02, 0.066), (0.7071068, 0.0, 0.0, 0.7071068), size=0.01),  # on the back plate
     gait=GaitDefaults(),
     payload_max_kg=3.0,
 )
@@ -135,6 +167,8 @@ ANYMAL = RobotSpec(
     standing_height=0.48,
     foot_radius=0.03,
     mass=49.6,
+    imu_pose=SitePose((0.05, 0.0, 0.05)),
+    phone_pose=SitePose((-0.1, 0.03, 0.081), (0.7071068, 0.0, 0.0, 0.7071068), size=0.01),
     gait=GaitDefaults(
         trot_period_s=0.44,
         walk_period_s=0.8,
@@ -204,28 +238,77 @@ class SceneParams:
     terrain_seed: int = 0
 
 
-def load_model(spec: RobotSpec, scene: SceneParams | None = None) -> mujoco.MjModel:
-    """Compile ``spec``'s MJCF inside the scene, then write the seeded height field, the
-    slope and the friction into the model."""
-    scene = scene or SceneParams()
+def slope_quat(slope_rad: float) -> list[float]:
+    """Orientation of the slope scene's floor: a rotation about world y by ``-slope_rad`` (a
+    negative rotation raises the +x side, so the incline climbs towards +x). Components are
+    rounded to 12 significant digits, the precision the scene has always been built with (the
+    tilt used to be printed into the MJCF), so seeded sequences keep their bytes."""
+    half = -0.5 * slope_rad
+    return [float(f"{math.cos(half):.12g}"), 0.0, float(f"{math.sin(half):.12g}"), 0.0]
+
+
+def ground_spec(scene: SceneParams) -> mujoco.MjSpec:
+    """The episode's ground alone (``assets/scene_<terrain>.xml``) with its friction, and the
+    slope's tilt, set on the spec. MuJoCo fixes world-body geom poses at compile time, so the
+    tilt is a spec property, not a model write."""
     if scene.terrain not in TERRAINS:
         raise ConfigError(f"field 'terrain': unknown terrain '{scene.terrain}', expected one of {TERRAINS}")
-    robot_xml = Path(spec.mjcf).read_bytes()
-    scene_xml = SCENE_FILES[scene.terrain].read_text()
+    ground = mujoco.MjSpec.from_file(str(SCENE_FILES[scene.terrain]))
+    for geom in ground.geoms:  # "floor", and the rough scene's "terrain"
+        geom.friction = [scene.friction, *geom.friction[1:]]
     if scene.terrain == "slope":
-        # MuJoCo fixes the pose of world-body geoms at compile time, so the tilt goes into the
-        # MJCF; a negative rotation about y raises the +x side
-        half = -0.5 * scene.slope_rad
-        quat = f'quat="{math.cos(half):.12g} 0 {math.sin(half):.12g} 0"'
-        scene_xml = scene_xml.replace('<geom name="floor"', f'<geom name="floor" {quat}', 1)
+        ground.geom("floor").quat = slope_quat(scene.slope_rad)
+    return ground
+
+
+def instrument(spec: mujoco.MjSpec, robot: RobotSpec) -> mujoco.MjSpec:
+    """Add ``robot``'s instruments to its parsed MJCF: the IMU and phone-mount sites on the trunk
+    at ``imu_pose``/``phone_pose``, the trunk-origin site, then the sensors in ``sensordata``
+    order: per mount :data:`MOUNT_SENSORS`, the trunk pose, a touch sensor per foot site."""
+    trunk = spec.body(robot.trunk_body)
+    if trunk is None:
+        raise ConfigError(f"{robot.mjcf}: body '{robot.trunk_body}' of robot '{robot.name}' not found")
+    mounts = (("imu", robot.imu_site, robot.imu_pose), ("phone", robot.phone_site, robot.phone_pose))
+    for _, site, pose in mounts:
+        if pose is not None and spec.site(site) is None:
+            trunk.add_site(name=site, pos=list(pose.pos), quat=list(pose.quat), size=[pose.size, *MJ_SITE_SIZE_M[1:]])
+    if spec.site(TRUNK_ORIGIN_SITE) is None:
+        trunk.add_site(name=TRUNK_ORIGIN_SITE)
+    wanted = [(site, [(f"{mount}_{suffix}", kind) for suffix, kind in MOUNT_SENSORS]) for mount, site, _ in mounts]
+    wanted.append((TRUNK_ORIGIN_SITE, TRUNK_SENSORS))
+    wanted += [(leg.foot_site, [(f"{leg.name}_touch", mujoco.mjtSensor.mjSENS_TOUCH)]) for leg in robot.legs]
+    for site, sensors in wanted:
+        add_site_sensors(spec, site, [(name, kind) for name, kind in sensors if spec.sensor(name) is None])
+    return spec
+
+
+def robot_spec(robot: RobotSpec) -> mujoco.MjSpec:
+    """``robot``'s MJCF parsed into a spec, with its instruments (:func:`instrument`)."""
+    return instrument(mujoco.MjSpec.from_file(str(robot.mjcf)), robot)
+
+
+def compose(robot: RobotSpec, scene: SceneParams | None = None) -> mujoco.MjSpec:
+    """The episode's scene as one spec: ``robot`` (with its instruments and its ``<option>``)
+    attached to the ground at the world origin, every name kept."""
+    scene = scene or SceneParams()
+    ground = ground_spec(scene)
     try:
-        model = mujoco.MjModel.from_xml_string(scene_xml, {"robot.xml": robot_xml})
+        attach_at_world(ground, robot_spec(robot))
+    except ValueError as exc:
+        raise ConfigError(f"{robot.mjcf}: cannot read robot '{robot.name}': {exc}") from exc
+    return ground
+
+
+def load_model(spec: RobotSpec, scene: SceneParams | None = None) -> mujoco.MjModel:
+    """Compile :func:`compose`'s spec, then write the seeded height field into the model (a
+    spec's height-field data is normalised by its maximum at compile time, which would rescale
+    the bumps; ``hfield_data`` is the model's own run-time field)."""
+    scene = scene or SceneParams()
+    composed = compose(spec, scene)
+    try:
+        model = compile_spec(composed)
     except ValueError as exc:
         raise ConfigError(f"{spec.mjcf}: cannot compile robot '{spec.name}' in scene '{scene.terrain}': {exc}") from exc
-    for name in ("floor", "terrain"):
-        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
-        if gid >= 0:
-            model.geom_friction[gid, 0] = scene.friction
     if scene.terrain == "rough":
         hid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, "terrain")
         nrow, ncol = int(model.hfield_nrow[hid]), int(model.hfield_ncol[hid])
