@@ -5,9 +5,10 @@
      (leg/arm forward, knee/elbow bent) or abduction (limb away from the midline).
      The pelvis carries the root as 3 slides + yaw/pitch/roll hinges (intrinsic z-y-x), so the
      root's qvel/qacc are plain derivatives of the walker's scalar trajectories.
-     Phone slots: one body per attachment point, each with 3 slides + 3 hinges (z-y-x) that hold
-     the phone-to-site pose (offset + band-limited wobble), and a site "phone_<slot>" read by
-     accelerometer / gyro / frame sensors. Contacts are disabled: feet are not simulated. -->
+     Phone slots: one body "slot_<slot>" per attachment point; xionet_sim.sim.humanoid.add_phone
+     puts the phone in each: 3 slides + 3 hinges (z-y-x) that hold the phone-to-site pose (offset
+     + band-limited wobble), the phone's box and a site "phone_<slot>" read by accelerometer /
+     gyro / frame sensors. Contacts are disabled: feet are not simulated. -->
 <mujoco model="xionet_pedestrian">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.0025" gravity="0 0 -9.81">
@@ -19,9 +20,6 @@
   <default>
     <geom type="capsule" density="1000" rgba="0.75 0.6 0.5 1"/>
     <joint damping="0" armature="0.01" limited="false"/>
-    <default class="phone">
-      <geom type="box" size="0.035 0.07 0.004" density="2000" rgba="0.1 0.1 0.12 1"/>
-    </default>
   </default>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.3 0.35 0.4" rgb2="0.2 0.25 0.3" width="512" height="512"/>
@@ -40,16 +38,7 @@
       <joint name="root_roll" type="hinge" axis="1 0 0"/>
       <geom name="pelvis" fromto="0 -0.09 0 0 0.09 0" size="0.1"/>
       <site name="pelvis_center" pos="0 0 0" size="0.01"/>
-      <body name="slot_back_pocket" pos="-0.115 -0.08 -0.11">
-        <joint name="back_pocket_px" type="slide" axis="1 0 0"/>
-        <joint name="back_pocket_py" type="slide" axis="0 1 0"/>
-        <joint name="back_pocket_pz" type="slide" axis="0 0 1"/>
-        <joint name="back_pocket_rz" type="hinge" axis="0 0 1"/>
-        <joint name="back_pocket_ry" type="hinge" axis="0 1 0"/>
-        <joint name="back_pocket_rx" type="hinge" axis="1 0 0"/>
-        <geom class="phone"/>
-        <site name="phone_back_pocket" size="0.005"/>
-      </body>
+      <body name="slot_back_pocket" pos="-0.115 -0.08 -0.11"/>
       <body name="torso" pos="0 0 0.1">
         <joint name="spine_twist" type="hinge" axis="0 0 1"/>
         <joint name="spine_lean" type="hinge" axis="0 1 0"/>
@@ -57,15 +46,7 @@
         <geom name="head" type="sphere" pos="0 0 0.55" size="0.1"/>
         <site name="chest" pos="0.1 0 0.25" size="0.01"/>
         <body name="slot_torso_back" pos="-0.19 0 0.22">
-          <joint name="torso_back_px" type="slide" axis="1 0 0"/>
-          <joint name="torso_back_py" type="slide" axis="0 1 0"/>
-          <joint name="torso_back_pz" type="slide" axis="0 0 1"/>
-          <joint name="torso_back_rz" type="hinge" axis="0 0 1"/>
-          <joint name="torso_back_ry" type="hinge" axis="0 1 0"/>
-          <joint name="torso_back_rx" type="hinge" axis="1 0 0"/>
           <geom name="backpack" type="box" size="0.06 0.15 0.18" pos="-0.04 0 0" density="100" rgba="0.2 0.3 0.6 1"/>
-          <geom class="phone"/>
-          <site name="phone_torso_back" size="0.005"/>
         </body>
         <body name="upper_arm_r" pos="0 -0.19 0.35">
           <joint name="shoulder_flex_r" type="hinge" axis="0 -1 0"/>
@@ -76,16 +57,7 @@
             <geom fromto="0 0 0 0 0 -0.25" size="0.035"/>
             <body name="hand_r" pos="0 0 -0.25">
               <geom type="sphere" pos="0 0 -0.05" size="0.04"/>
-              <body name="slot_hand" pos="0 0 -0.08">
-                <joint name="hand_px" type="slide" axis="1 0 0"/>
-                <joint name="hand_py" type="slide" axis="0 1 0"/>
-                <joint name="hand_pz" type="slide" axis="0 0 1"/>
-                <joint name="hand_rz" type="hinge" axis="0 0 1"/>
-                <joint name="hand_ry" type="hinge" axis="0 1 0"/>
-                <joint name="hand_rx" type="hinge" axis="1 0 0"/>
-                <geom class="phone"/>
-                <site name="phone_hand" size="0.005"/>
-              </body>
+              <body name="slot_hand" pos="0 0 -0.08"/>
             </body>
           </body>
         </body>
@@ -104,16 +76,7 @@
         <joint name="hip_flex_r" type="hinge" axis="0 -1 0"/>
         <joint name="hip_abd_r" type="hinge" axis="-1 0 0"/>
         <geom fromto="0 0 0 0 0 -0.42" size="0.06"/>
-        <body name="slot_front_pocket" pos="0.07 -0.02 -0.13">
-          <joint name="front_pocket_px" type="slide" axis="1 0 0"/>
-          <joint name="front_pocket_py" type="slide" axis="0 1 0"/>
-          <joint name="front_pocket_pz" type="slide" axis="0 0 1"/>
-          <joint name="front_pocket_rz" type="hinge" axis="0 0 1"/>
-          <joint name="front_pocket_ry" type="hinge" axis="0 1 0"/>
-          <joint name="front_pocket_rx" type="hinge" axis="1 0 0"/>
-          <geom class="phone"/>
-          <site name="phone_front_pocket" size="0.005"/>
-        </body>
+        <body name="slot_front_pocket" pos="0.07 -0.02 -0.13"/>
         <body name="shin_r" pos="0 0 -0.42">
           <joint name="knee_r" type="hinge" axis="0 1 0"/>
           <geom fromto="0 0 0 0 0 -0.4" size="0.045"/>
@@ -141,29 +104,5 @@
   <sensor>
     <framepos name="chest_pos" objtype="site" objname="chest"/>
     <framelinvel name="chest_vel" objtype="site" objname="chest"/>
-    <accelerometer name="hand_acc" site="phone_hand"/>
-    <gyro name="hand_gyro" site="phone_hand"/>
-    <framepos name="hand_pos" objtype="site" objname="phone_hand"/>
-    <framequat name="hand_quat" objtype="site" objname="phone_hand"/>
-    <framelinvel name="hand_vel" objtype="site" objname="phone_hand"/>
-    <frameangvel name="hand_angvel" objtype="site" objname="phone_hand"/>
-    <accelerometer name="front_pocket_acc" site="phone_front_pocket"/>
-    <gyro name="front_pocket_gyro" site="phone_front_pocket"/>
-    <framepos name="front_pocket_pos" objtype="site" objname="phone_front_pocket"/>
-    <framequat name="front_pocket_quat" objtype="site" objname="phone_front_pocket"/>
-    <framelinvel name="front_pocket_vel" objtype="site" objname="phone_front_pocket"/>
-    <frameangvel name="front_pocket_angvel" objtype="site" objname="phone_front_pocket"/>
-    <accelerometer name="back_pocket_acc" site="phone_back_pocket"/>
-    <gyro name="back_pocket_gyro" site="phone_back_pocket"/>
-    <framepos name="back_pocket_pos" objtype="site" objname="phone_back_pocket"/>
-    <framequat name="back_pocket_quat" objtype="site" objname="phone_back_pocket"/>
-    <framelinvel name="back_pocket_vel" objtype="site" objname="phone_back_pocket"/>
-    <frameangvel name="back_pocket_angvel" objtype="site" objname="phone_back_pocket"/>
-    <accelerometer name="torso_back_acc" site="phone_torso_back"/>
-    <gyro name="torso_back_gyro" site="phone_torso_back"/>
-    <framepos name="torso_back_pos" objtype="site" objname="phone_torso_back"/>
-    <framequat name="torso_back_quat" objtype="site" objname="phone_torso_back"/>
-    <framelinvel name="torso_back_vel" objtype="site" objname="phone_torso_back"/>
-    <frameangvel name="torso_back_angvel" objtype="site" objname="phone_torso_back"/>
   </sensor>
 </mujoco>

@@ -15,16 +15,30 @@ import mujoco
 import numpy as np
 
 from ..errors import SimulationError
+from .mjspec import add_site_sensors
 
 MODEL_PATH = Path(__file__).resolve().parents[1] / "assets" / "humanoid.xml"
 NOMINAL_HEIGHT_M = 1.75
 """Standing height the MJCF is drawn for; other heights scale every length."""
 
 SLOTS = ("hand", "front_pocket", "back_pocket", "torso_back")
-"""Phone attachment bodies in the MJCF (each with 6 offset joints and a ``phone_<slot>`` site)."""
+"""Phone attachment bodies ``slot_<slot>`` in the MJCF; :func:`add_phone` fills each with the
+phone (6 offset joints, its box, a ``phone_<slot>`` site and its sensors)."""
 
 SLOT_JOINTS = ("px", "py", "pz", "rz", "ry", "rx")
 """Order of the phone-to-site offset joints of every slot: slides, then intrinsic z-y-x hinges."""
+
+_AXES = {"x": [1.0, 0.0, 0.0], "y": [0.0, 1.0, 0.0], "z": [0.0, 0.0, 1.0]}
+PHONE_HALF_SIZE_M = (0.035, 0.07, 0.004)
+"""Half extents of the phone's box (a 7 x 14 cm phone); it keeps its size at every body height."""
+PHONE_DENSITY = 2000.0
+"""kg/m^3 (about 160 g); the walker is kinematic, so it only needs to be positive."""
+PHONE_RGBA = (0.1, 0.1, 0.12, 1.0)
+_SENS = mujoco.mjtSensor
+PHONE_SENSORS = (("acc", _SENS.mjSENS_ACCELEROMETER), ("gyro", _SENS.mjSENS_GYRO), ("pos", _SENS.mjSENS_FRAMEPOS),
+                 ("quat", _SENS.mjSENS_FRAMEQUAT), ("vel", _SENS.mjSENS_FRAMELINVEL),
+                 ("angvel", _SENS.mjSENS_FRAMEANGVEL))
+"""Sensors ``<slot>_<suffix>`` on every phone site, in ``sensordata`` order (read by :meth:`Humanoid.slot`)."""
 
 
 @dataclass
@@ -52,8 +66,25 @@ class SlotKinematics:
         return np.einsum("nij,nj->ni", self.R, self.accel) + GRAVITY_WORLD
 
 
+def add_phone(spec: mujoco.MjSpec, slot: str) -> None:
+    """Put the phone into the slot body ``slot_<slot>``: the six offset joints ``<slot>_<j>``
+    (:data:`SLOT_JOINTS`, at the body origin), the phone's box, the site ``phone_<slot>`` at its
+    centre and the :data:`PHONE_SENSORS` on that site (appended to the spec's sensors)."""
+    body = spec.body(f"slot_{slot}")
+    if body is None:
+        raise SimulationError(f"{MODEL_PATH}: body 'slot_{slot}' (phone slot '{slot}') not found")
+    for j in SLOT_JOINTS:
+        kind = mujoco.mjtJoint.mjJNT_SLIDE if j[0] == "p" else mujoco.mjtJoint.mjJNT_HINGE
+        body.add_joint(name=f"{slot}_{j}", type=kind, axis=_AXES[j[1]])
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=list(PHONE_HALF_SIZE_M), density=PHONE_DENSITY,
+                  rgba=list(PHONE_RGBA))
+    body.add_site(name=f"phone_{slot}")
+    add_site_sensors(spec, f"phone_{slot}", [(f"{slot}_{suffix}", kind) for suffix, kind in PHONE_SENSORS])
+
+
 def load_model(height_m: float = NOMINAL_HEIGHT_M) -> mujoco.MjModel:
-    """The MJCF scaled uniformly to ``height_m`` (the phone itself keeps its size)."""
+    """The MJCF scaled uniformly to ``height_m``, then a phone in every slot (:func:`add_phone`;
+    the phone itself keeps its size)."""
     if not 1.2 <= height_m <= 2.2:
         raise SimulationError(f"walker height must be in [1.2, 2.2] m, got {height_m}")
     spec = mujoco.MjSpec.from_file(str(MODEL_PATH))
@@ -61,13 +92,13 @@ def load_model(height_m: float = NOMINAL_HEIGHT_M) -> mujoco.MjModel:
     for body in spec.bodies:
         body.pos = np.asarray(body.pos) * s
     for geom in spec.geoms:
-        if geom.type == mujoco.mjtGeom.mjGEOM_BOX and np.allclose(geom.size, [0.035, 0.07, 0.004]):
-            continue  # the phone
         geom.pos = np.asarray(geom.pos) * s
         geom.size = np.asarray(geom.size) * s
         geom.fromto = np.asarray(geom.fromto) * s
     for site in spec.sites:
         site.pos = np.asarray(site.pos) * s
+    for slot in SLOTS:
+        add_phone(spec, slot)
     return spec.compile()
 
 
