@@ -1,0 +1,254 @@
+"""Scenes composed through mujoco.MjSpec: expected elements, same model and rollout as a
+hand-written MJCF of the same scene, and seeded sequences equal to values recorded before the
+composition moved from MJCF includes and text replacement to MjSpec."""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+
+from xionet_sim.sim import humanoid, pedestrian, quadruped
+from xionet_sim.sim.mjspec import compile_spec
+from xionet_sim.sim.robots import ASSETS, SceneParams, compose, get_robot, load_model
+
+MOUNT_SENSORS = ("accel", "gyro", "pos", "quat", "linvel")
+PHONE_SENSORS = ("acc", "gyro", "pos", "quat", "vel", "angvel")
+
+
+def names(model, obj, count) -> list[str]:
+    return [mujoco.mj_id2name(model, obj, i) for i in range(count)]
+
+
+def mjb(model) -> bytes:
+    buf = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return buf.tobytes()
+
+
+@pytest.mark.parametrize("robot", ["go2", "anymal"])
+@pytest.mark.parametrize("terrain", ["flat", "rough", "slope"])
+def test_composed_scene_has_the_robot_ground_and_instruments(robot, terrain):
+    spec = get_robot(robot)
+    scene = SceneParams(terrain, friction=0.63, roughness_m=0.02, slope_rad=0.1, terrain_seed=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # composing prints nothing and warns nothing
+        model = load_model(spec, scene)
+    legs = [leg.name for leg in spec.legs]
+    bodies = names(model, mujoco.mjtObj.mjOBJ_BODY, model.nbody)
+    assert bodies[:3] == ["world", "trunk", "payload"]
+    assert {f"{leg}_{part}" for leg in legs for part in ("hip", "thigh", "calf")} <= set(bodies)
+    sites = names(model, mujoco.mjtObj.mjOBJ_SITE, model.nsite)
+    assert sites == ["imu", "phone_mount", "trunk_origin", *[f"{leg}_foot" for leg in legs]]
+    trunk = model.body("trunk").id
+    for site, pose in (("imu", spec.imu_pose), ("phone_mount", spec.phone_pose)):
+        assert model.site(site).bodyid[0] == trunk
+        np.testing.assert_array_equal(model.site(site).pos, pose.pos)
+        q = np.asarray(pose.quat)
+        np.testing.assert_allclose(model.site(site).quat, q / np.linalg.norm(q), atol=1e-15)
+    expected = [f"{m}_{s}" for m in ("imu", "phone") for s in MOUNT_SENSORS] + ["trunk_pos", "trunk_quat"]
+    expected += [f"{leg}_touch" for leg in legs]
+    assert names(model, mujoco.mjtObj.mjOBJ_SENSOR, model.nsensor) == expected
+    assert model.sensor("imu_accel").type[0] == mujoco.mjtSensor.mjSENS_ACCELEROMETER
+    assert model.sensor("phone_gyro").objid[0] == model.site("phone_mount").id
+    assert model.sensor(f"{legs[2]}_touch").objid[0] == model.site(f"{legs[2]}_foot").id
+    # the robot's <option> survives the attach; the ground carries the episode's friction
+    assert model.opt.timestep == 0.001 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    ground = [g for g in ("floor", "terrain") if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) >= 0]
+    assert ground == (["floor", "terrain"] if terrain == "rough" else ["floor"])
+    for g in ground:
+        assert model.geom(g).bodyid[0] == 0 and model.geom(g).friction[0] == 0.63
+    floor_normal = model.geom("floor").quat
+    if terrain == "slope":  # rotated by -slope about y: the floor normal leans towards -x, uphill is +x
+        np.testing.assert_allclose(floor_normal, [math.cos(0.05), 0.0, -math.sin(0.05), 0.0], atol=1e-12)
+    else:
+        np.testing.assert_array_equal(floor_normal, [1.0, 0.0, 0.0, 0.0])
+    assert (model.nhfield == 1) == (terrain == "rough")
+
+
+# ---- the same scene written by hand in MJCF ----------------------------------------------------
+
+GO2_INSTRUMENT_SITES = """
+      <site name="imu" pos="-0.0256 0 0.0423"/>
+      <site name="phone_mount" pos="-0.06 0.02 0.066" quat="0.7071068 0 0 0.7071068" size="0.01"/>
+      <site name="trunk_origin" pos="0 0 0"/>"""
+
+GO2_SCENE_XML = """
+<mujoco>
+  <include file="robot.xml"/>
+  <visual><headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6"/></visual>
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.35 0.4 0.45" rgb2="0.25 0.3 0.35" width="512" height="512"/>
+    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>
+  </asset>
+  <worldbody>
+    <light pos="0 0 4" dir="0 0 -1" directional="true"/>
+    <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="0" conaffinity="1" priority="1"
+          friction="{friction} 0.02 0.01" quat="{quat}"/>
+  </worldbody>
+  <sensor>
+    <accelerometer name="imu_accel" site="imu"/>
+    <gyro name="imu_gyro" site="imu"/>
+    <framepos name="imu_pos" objtype="site" objname="imu"/>
+    <framequat name="imu_quat" objtype="site" objname="imu"/>
+    <framelinvel name="imu_linvel" objtype="site" objname="imu"/>
+    <accelerometer name="phone_accel" site="phone_mount"/>
+    <gyro name="phone_gyro" site="phone_mount"/>
+    <framepos name="phone_pos" objtype="site" objname="phone_mount"/>
+    <framequat name="phone_quat" objtype="site" objname="phone_mount"/>
+    <framelinvel name="phone_linvel" objtype="site" objname="phone_mount"/>
+    <framepos name="trunk_pos" objtype="site" objname="trunk_origin"/>
+    <framequat name="trunk_quat" objtype="site" objname="trunk_origin"/>
+    <touch name="FL_touch" site="FL_foot"/>
+    <touch name="FR_touch" site="FR_foot"/>
+    <touch name="RL_touch" site="RL_foot"/>
+    <touch name="RR_touch" site="RR_foot"/>
+  </sensor>
+</mujoco>
+"""
+
+
+def go2_on_slope_from_xml(slope_rad: float, friction: float) -> mujoco.MjModel:
+    robot = (ASSETS / "go2.xml").read_text()
+    robot = robot.replace('<freejoint name="root"/>', '<freejoint name="root"/>' + GO2_INSTRUMENT_SITES, 1)
+    quat = f"{math.cos(slope_rad / 2):.12g} 0 {math.sin(-slope_rad / 2):.12g} 0"
+    return mujoco.MjModel.from_xml_string(GO2_SCENE_XML.format(friction=friction, quat=quat), {"robot.xml": robot.encode()})
+
+
+def test_composed_quadruped_equals_a_hand_written_mjcf_scene_and_steps_the_same():
+    slope, friction = 0.0825, 0.71
+    ours = load_model(get_robot("go2"), SceneParams("slope", friction=friction, slope_rad=slope))
+    ref = go2_on_slope_from_xml(slope, friction)
+    assert mjb(ours) == mjb(ref)  # every array of the compiled model, names included
+    rng = np.random.default_rng(4)
+    sim = quadruped.Simulator.build("go2", SceneParams("slope", friction=friction, slope_rad=slope))
+    q0 = sim.controller.standing_joint_angles().ravel()
+    targets = q0 + 0.2 * rng.standard_normal((100, 12))  # seeded random joint targets, the same for both
+    runs = []
+    for model in (ours, ref):
+        data = mujoco.MjData(model)
+        data.qpos[2] = 0.33
+        data.qpos[7:] = q0
+        out = []
+        for k in range(100):
+            data.ctrl[:] = targets[k]
+            mujoco.mj_step(model, data)
+            out.append(np.concatenate([data.qpos, data.qvel, data.sensordata]))
+        runs.append(np.array(out))
+    assert np.ptp(runs[0][:, 2]) > 1e-3  # it moved (fell onto the slope and pushed on it)
+    assert runs[0][:, ours.sensor("FL_touch").adr[0] + ours.nq + ours.nv].max() > 0  # a foot touched the ground
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def humanoid_from_xml() -> mujoco.MjModel:
+    """The humanoid with its phones written into the MJCF by hand (how it was before add_phone)."""
+    xml = humanoid.MODEL_PATH.read_text()
+
+    def phone_joints(slot: str) -> str:
+        axes = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
+        kind = {"p": "slide", "r": "hinge"}
+        return "".join(f'<joint name="{slot}_{j}" type="{kind[j[0]]}" axis="{axes[j[1]]}"/>' for j in humanoid.SLOT_JOINTS)
+
+    def phone_body(m: re.Match) -> str:
+        slot, pos, inner = m[1], m[2], m[4] or ""
+        phone = f'<geom type="box" size="0.035 0.07 0.004" density="2000" rgba="0.1 0.1 0.12 1"/><site name="phone_{slot}" size="0.005"/>'
+        return f'<body name="slot_{slot}" pos="{pos}">{phone_joints(slot)}{inner}{phone}</body>'
+
+    xml = re.sub(r'<body name="slot_(\w+)" pos="([^"]*)"(/>|>(.*?)</body>)', phone_body, xml, flags=re.DOTALL)
+    sensors = {"acc": "accelerometer", "gyro": "gyro", "pos": "framepos", "quat": "framequat", "vel": "framelinvel",
+               "angvel": "frameangvel"}
+    text = ""
+    for slot in humanoid.SLOTS:
+        for suffix, tag in sensors.items():
+            where = f'site="phone_{slot}"' if tag in ("accelerometer", "gyro") else f'objtype="site" objname="phone_{slot}"'
+            text += f'<{tag} name="{slot}_{suffix}" {where}/>'
+    return mujoco.MjModel.from_xml_string(xml.replace("</sensor>", text + "</sensor>"))
+
+
+def test_humanoid_phones_equal_hand_written_mjcf_phones():
+    ours, ref = humanoid.load_model(), humanoid_from_xml()
+    assert mjb(ours) == mjb(ref)
+    sensors = names(ours, mujoco.mjtObj.mjOBJ_SENSOR, ours.nsensor)
+    assert sensors == ["chest_pos", "chest_vel"] + [f"{s}_{x}" for s in humanoid.SLOTS for x in PHONE_SENSORS]
+    for slot in humanoid.SLOTS:
+        site = ours.site(f"phone_{slot}")
+        assert ours.body(site.bodyid[0]).name == f"slot_{slot}"
+        assert [ours.joint(j).name for j in range(ours.njnt) if ours.jnt_bodyid[j] == site.bodyid[0]] == [
+            f"{slot}_{j}" for j in humanoid.SLOT_JOINTS]
+    np.testing.assert_array_equal(ours.geom_size[ours.geom_bodyid == ours.body("slot_hand").id], [[0.035, 0.07, 0.004]])
+    # the phone keeps its size at another body height, the body scales
+    tall = humanoid.load_model(2.0)
+    np.testing.assert_array_equal(tall.geom_size[tall.geom_bodyid == tall.body("slot_hand").id], [[0.035, 0.07, 0.004]])
+    np.testing.assert_allclose(tall.body("slot_hand").pos, ours.body("slot_hand").pos * 2.0 / 1.75, rtol=1e-15)
+    rng = np.random.default_rng(0)
+    h = humanoid.Humanoid()
+    qpos, qvel, qacc = (rng.uniform(-0.5, 0.5, (100, ours.nq)) for _ in range(3))
+    reference = []
+    data = mujoco.MjData(ref)
+    for k in range(100):
+        data.qpos[:], data.qvel[:], data.qacc[:] = qpos[k], qvel[k], qacc[k]
+        mujoco.mj_inverse(ref, data)
+        reference.append(data.sensordata.copy())
+    replay = h.replay(qpos, qvel, qacc)
+    assert np.abs(h.slot(replay, "hand").accel).max() > 1.0
+    np.testing.assert_array_equal(replay, np.array(reference))
+
+
+# ---- values recorded with the MJCF-include composition (commit 36a28b9) ------------------------
+
+RECORDED = {
+    ("go2", "slope", "phone", 11): {
+        "accel_sum": [20.777719071969635, -251.15173524547387, 1962.012261010731],
+        "gyro_sum": [1.5238302578825025, -3.213003692656397, 73.36467825097374],
+        "gt_p_last": [0.2218429044701535, 0.0730173773304427, 0.3666724839597042],
+        "gt_q_last": [0.5646508902710502, 0.0007489063649565968, -0.008172321868595777, 0.8252890550653408],
+    },
+    ("go2", "rough", "imu", 12): {
+        "accel_sum": [66.8261849157298, -46.31319744781092, 1968.126158411877],
+        "gyro_sum": [6.200752489533754, -1.6988518572425588, 0.1842712294152278],
+        "gt_p_last": [0.30146602094811153, 0.001821090270888631, 0.35850238612308244],
+        "gt_q_last": [0.9997138270960307, 0.007606731337736594, 0.022678320185664232, -0.00030877972656968416],
+    },
+}
+RECORDED_PEDESTRIAN = {
+    "accel_sum": [17.767813504640223, 3939.29124466306, 124.77418694892458],
+    "gyro_sum": [-18.027412736903138, 4.764118684575391, 2.6227586713096405],
+    "gt_p_last": [0.18955593431111062, 0.06192265720399277, 0.7409585267062015],
+    "gt_q_last": [0.7039428285117164, 0.6222550883768069, -0.231583218934854, -0.2522544586005726],
+}
+
+
+def summary(seq) -> dict:
+    return {"accel_sum": seq.accel.sum(axis=0), "gyro_sum": seq.gyro.sum(axis=0), "gt_p_last": seq.gt_p[-1],
+            "gt_q_last": seq.gt_q[-1]}
+
+
+def assert_matches(got: dict, recorded: dict) -> None:
+    for key, value in recorded.items():
+        # rtol 1e-12: MuJoCo is deterministic here, so this is rounding noise at most; a changed
+        # model (a friction, a site pose, a tilt rounded differently) moves these far more
+        np.testing.assert_allclose(got[key], value, rtol=1e-12, atol=1e-12, err_msg=key)
+
+
+@pytest.mark.parametrize("key", sorted(RECORDED))
+def test_seeded_quadruped_sequences_match_values_recorded_before(key):
+    robot, terrain, mount, seed = key
+    seq = quadruped.simulate_sequence(robot, 1.0, seed, "ideal", {"terrain": terrain, "mount": mount})
+    assert seq.meta["randomization"]["terrain"] == terrain
+    assert_matches(summary(seq), RECORDED[key])
+
+
+def test_seeded_pedestrian_sequence_matches_values_recorded_before():
+    seq = pedestrian.simulate_sequence("pedestrian", 2.0, 5, "ideal", {"scenario": "straight"})
+    assert_matches(summary(seq), RECORDED_PEDESTRIAN)
+
+
+def test_compose_returns_an_editable_spec():
+    spec = compose(get_robot("go2"), SceneParams("flat"))
+    spec.body("payload").mass = 2.0
+    assert compile_spec(spec).body("payload").mass[0] == 2.0
