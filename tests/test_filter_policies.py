@@ -3,6 +3,8 @@ divergence detection, priors from the IMU, and the oracle rung on the project's 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -11,7 +13,7 @@ from xionet_sim.eval.pipeline import ekf_config_for, imu_preset_of, run_ekf
 from xionet_sim.filter import kernels
 from xionet_sim.filter import synthetic as syn
 from xionet_sim.filter.ekf import CloningEkf, EkfConfig
-from xionet_sim.filter.priors import config_for_imu, static_start_gyro_bias
+from xionet_sim.filter.priors import GYRO_BIAS_PRIOR_CAP, config_for_imu, static_start_gyro_bias
 from xionet_sim.filter.runner import GroundTruthSource, InitialState, dead_reckoning, run_filter
 from xionet_sim.sim.imu import PRESETS
 
@@ -100,8 +102,10 @@ def test_a_diverging_filter_is_stopped_and_never_scored(monkeypatch, fast):
 def test_priors_follow_the_imu_preset():
     phone = config_for_imu(PRESETS["phone"])
     spec = PRESETS["phone"]
-    assert phone.init_sigma_gyro_bias == pytest.approx(np.hypot(spec.gyro_turn_on_bias, spec.gyro_bias_instability))
-    assert phone.init_sigma_gyro_bias > 50 * EkfConfig().init_sigma_gyro_bias  # TLIO's 1e-4 fights a phone
+    # the turn-on sigma (8.7e-3 rad/s), capped where the yaw linearisation still holds
+    assert np.hypot(spec.gyro_turn_on_bias, spec.gyro_bias_instability) > GYRO_BIAS_PRIOR_CAP
+    assert phone.init_sigma_gyro_bias == GYRO_BIAS_PRIOR_CAP
+    assert phone.init_sigma_gyro_bias >= 10 * EkfConfig().init_sigma_gyro_bias  # TLIO's 1e-4 fights a phone
     assert phone.init_sigma_accel_bias > EkfConfig().init_sigma_accel_bias
     tactical = config_for_imu(PRESETS["tactical"])
     assert tactical.init_sigma_gyro_bias < phone.init_sigma_gyro_bias
@@ -159,13 +163,32 @@ def test_oracle_rung_a_on_the_simulators_with_an_ideal_imu(platform):
     assert nees < 6.0
 
 
+def test_gate_off_filter_on_an_error_free_go2_turning_in_place_does_not_diverge():
+    """Oracle rung a0 with the gate off: a Go2 that turns in place at up to 2 rad/s, its IMU
+    without errors, 1 cm true displacements. With the mems preset's own gyro-bias prior
+    (5.2e-3 rad/s) the unobservable yaw sigma reached 8.5 deg at 45 s and the filter diverged
+    at 47 s; with the capped prior it follows the sequence to centimetres."""
+    from xionet_sim.sim.quadruped import simulate_sequence
+
+    seq = simulate_sequence("go2", 60.0, 1002, "error_free:mems")
+    cfg = ekf_config_for(seq, {"meas_cov_scale": 1.0, "gate_chi2": None})
+    traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), cfg, target="imu")
+    e = np.linalg.norm(traj.p_est - traj.p_gt, axis=1)
+    assert not res.stats.diverged and np.sqrt(np.mean(e**2)) < 0.3
+    wide = dataclasses.replace(cfg, init_sigma_gyro_bias=np.hypot(PRESETS["mems"].gyro_turn_on_bias,
+                                                                 PRESETS["mems"].gyro_bias_instability))
+    _, res_wide = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), wide, target="imu")
+    assert res_wide.stats.diverged  # the evidence for the cap
+
+
 def test_body_displacements_into_a_phone_state_do_not_diverge():
     """Oracle rung (b): the network's target is the body, the filter's state the phone. With the
     lever variance the pipeline adds for such sequences, true body displacements do not drive
-    the filter to divergence (without it they did, on every simulated pedestrian tried)."""
+    the filter to divergence (without it they did: 4 of 4 simulated 120 s pedestrians with the
+    uncapped gyro-bias prior, 2 of 3 with the capped one)."""
     from xionet_sim.sim.pedestrian import simulate_sequence
 
-    seq = simulate_sequence("pedestrian", 60.0, 1001, "phone")
+    seq = simulate_sequence("pedestrian", 120.0, 1001, "phone")
     cfg = ekf_config_for(seq, {"meas_cov_scale": 1.0})
     assert cfg.meas_cov_add > 0.0
     traj, res = run_ekf(seq, GroundTruthSource(seq.target_p, 0.01, q=seq.gt_q), cfg)

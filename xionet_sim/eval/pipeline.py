@@ -143,9 +143,10 @@ LEVER_VAR_M2 = 0.01
 """Per-axis variance (m^2) added to measurements of a target that is not the IMU (a person's
 body vs the phone): the phone-minus-body displacement over 1 s has a standard deviation of
 0.06-0.17 m per axis on simulated walks. Without it the filter, fed the body's TRUE
-displacements (oracle rung b), diverged on 4 of 4 simulated 120 s pedestrian sequences; with
-it none diverged (ATE 2.8-48 m: the lever is not white noise, so this keeps the filter honest
-rather than accurate; a lever state or a phone-displacement target is the real fix)."""
+displacements (oracle rung b), diverged on 4 of 4 simulated 120 s pedestrian sequences (2 of
+3, seeds 1000-1002, once the gyro-bias prior was capped); with it none diverged (ATE 1.2-15 m:
+the lever is not white noise, so this keeps the filter honest rather than accurate; a lever
+state or a phone-displacement target is the real fix)."""
 
 
 @dataclass

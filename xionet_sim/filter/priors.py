@@ -8,7 +8,10 @@ object with the same attribute names; this module does not import the simulator)
 
 * initial bias sigmas: turn-on bias and bias instability, root-sum-square; for the
   accelerometer also the scale-factor error on gravity (``accel_scale_factor * g``), which on a
-  slowly turning device reads as a bias;
+  slowly turning device reads as a bias. The gyro's is capped at :data:`GYRO_BIAS_PRIOR_CAP`:
+  the bias about the vertical is unobservable (the displacement measurement is yaw-invariant),
+  so the yaw sigma grows as that prior times the elapsed time, and past ~8-10 degrees the
+  update's linearisation in yaw fails (below);
 * bias random walks: the datasheet's rate random walk plus the Gauss-Markov instability's
   equivalent walk ``B sqrt(2 / tau)``, floored at TLIO's values;
 * white noise: the datasheet density at the filter's rate (``N^2 * rate``), floored at TLIO's
@@ -33,6 +36,19 @@ from .ekf import EkfConfig
 
 TLIO = EkfConfig()
 """TLIO's defaults: the floors of the derived noise terms."""
+
+GYRO_BIAS_PRIOR_CAP = 1e-3
+"""Largest initial gyro-bias sigma the filter is given (rad/s). Measured with
+``benchmarks/bench_oracle_budget.py`` (rung a0: the filter on an error-free copy of the IMU, 1 cm
+true displacements, 4 seeds x 120 s): with the mems preset's own 5.2e-3 a Go2 sequence that
+turns in place reached a yaw sigma of 8.5 deg at 45 s, the updates then moved position by
+metres and with the gate off the filter diverged (1e13 m/s); ATE go2 0.84 m (max 2.13),
+pedestrian 1.80 m (max 4.21). Capped at 2e-3: go2 0.51 m (max 1.80); at 1e-3: 0.09 m (max
+0.23) and 0.26 m (max 0.77), and with the full sensor errors 0.70 vs 0.92 m (go2) and 6.4 vs
+9.1 m (pedestrian); at 5e-4: 0.05 / 0.13 m error-free, 0.83 / 6.0 m full. 1e-3 keeps the prior
+within 5-9x of the parts' real turn-on sigma (a smaller one makes the reported yaw sigma even
+more optimistic). The horizontal components, observable through tilt, still converge from it
+in seconds."""
 
 DEVICE_PRESETS = {
     "nexus5": "phone_2g",  # Tyrex Nexus 5: ~200 Hz, clips at +-2 g
@@ -60,7 +76,7 @@ def config_for_imu(spec, base: EkfConfig | None = None, rate_hz: float = 200.0) 
                        spec.accel_bias_instability * math.sqrt(2.0 / max(spec.accel_bias_correlation_time, 1e-9)))
     return dataclasses.replace(
         base,
-        init_sigma_gyro_bias=max(bg0, TLIO.init_sigma_gyro_bias),
+        init_sigma_gyro_bias=min(max(bg0, TLIO.init_sigma_gyro_bias), GYRO_BIAS_PRIOR_CAP),
         init_sigma_accel_bias=max(ba0, 1e-3),
         gyro_bias_rw=max(bg_rw, TLIO.gyro_bias_rw),
         accel_bias_rw=max(ba_rw, TLIO.accel_bias_rw),
