@@ -22,7 +22,14 @@ The filter runs its compiled kernels when numba is installed (``xionet_sim.filte
 else its numpy path; ``--numpy`` forces the numpy path. A short warm-up run first loads (or,
 on a fresh checkout, compiles and caches) the kernels; its time is printed and not counted.
 
+``--generated PLATFORM`` also times the filter on a sequence the project's own simulator makes
+(``go2``, ``anymal``, ``pedestrian``; its default IMU preset and the EKF settings
+``eval.pipeline.ekf_config_for`` derives from it, fed the IMU's true displacements with 1 cm
+noise: the oracle ladder's rung a), and prints its ATE next to the time: the synthetic walk
+does not exercise the simulator's IMU error model (turn-on biases, scale factors, clipping).
+
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_filter.py [--hours 1.0] [--repeat 1] [--numpy]
+        [--generated go2 [--generated-seconds 120]]
 """
 
 from __future__ import annotations
@@ -71,6 +78,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeat", type=int, default=1, help="runs per stage, best reported (default 1)")
     ap.add_argument("--numpy", action="store_true", help="force the numpy path even if numba is installed")
+    ap.add_argument("--generated", choices=("go2", "anymal", "pedestrian"),
+                    help="also time a simulated sequence of this platform (its default IMU preset)")
+    ap.add_argument("--generated-seconds", type=float, default=120.0)
     args = ap.parse_args(argv)
     global REPEAT
     REPEAT = max(1, args.repeat)
@@ -124,12 +134,32 @@ def main(argv=None) -> int:
           f"window cost: {(c_win - c_full) / max(n_upd, 1) * 1e6:.1f} us per update")
     ate20 = float(np.sqrt(np.mean(np.sum((res.p - tr.p) ** 2, axis=1))))
     print(f"sanity: 20 Hz ATE {ate20:.2f} m, accepted {res.stats.accepted}/{n_upd}")
+    if args.generated:
+        _time_generated(args.generated, args.generated_seconds, args.seed)
     for name, rate in (("propagation only", duration / c_prop), ("full filter, 20 Hz updates", duration / c_full),
                        ("full filter, 20 Hz updates + windows", duration / c_win),
                        ("full filter, 1 Hz updates", duration / c1)):
         print(f"target {TARGET_REALTIME:.0f}x real time (cpu): {name} {rate:.0f}x -> "
               f"{'met' if rate >= TARGET_REALTIME else 'NOT met'}")
     return 0
+
+
+def _time_generated(platform: str, seconds: float, seed: int) -> None:
+    """Rung (a) on one simulated sequence: filter time and ATE (what the synthetic walk misses)."""
+    from xionet_sim.eval.pipeline import ekf_config_for, run_ekf
+    from xionet_sim.sim.generate import DEFAULT_IMU, SIMULATORS, load_simulator
+
+    w0 = time.perf_counter()
+    seq = load_simulator(SIMULATORS[platform])(platform, seconds, seed, DEFAULT_IMU[platform])
+    sim_s = time.perf_counter() - w0
+    cfg = ekf_config_for(seq, {"meas_cov_scale": 1.0})
+    (traj, res), w, c = _timed(lambda: run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, seed=2, q=seq.gt_q), cfg,
+                                               target="imu"))
+    ate = float(np.sqrt(np.nanmean(np.sum((traj.p_est - traj.p_gt) ** 2, axis=1))))
+    print(f"generated {platform} sequence (seed {seed}, {DEFAULT_IMU[platform]} IMU, {seconds:.0f} s; simulated in "
+          f"{sim_s:.1f} s): filter {w:.2f} s wall, {c:.2f} s cpu = {seconds / c:.0f}x real time (cpu); "
+          f"rung (a) ATE {ate:.2f} m, accepted {res.stats.accepted}, gated {res.stats.rejected_gating}, "
+          f"diverged {res.stats.diverged or 'no'}")
 
 
 if __name__ == "__main__":
