@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from xionet_sim._numba import HAVE_NUMBA
-from xionet_sim.sim import orientation_filter, quadruped
+from xionet_sim.sim import gait, orientation_filter
 from xionet_sim.sim.quadruped import Simulator, simulate_sequence
 from xionet_sim.sim.robots import SceneParams
 
@@ -33,7 +33,7 @@ def test_leg_kernel_compiled_equals_interpreted():
         scal = [vx, vy, wz, 0.005, 0.1, c.height, 0.02, -0.01, 0.08, 0.01, -0.02, 0.5, 0.08,
                 sim.spec.thigh_length, sim.spec.calf_length, 0.05, -0.03, 0.998, float(rng.choice([0.0, 40.0]))]
         outs = []
-        for fn in (quadruped._legs, quadruped._legs.py_func):
+        for fn in (gait._legs, gait._legs.py_func):
             tg, lift, ctrl = tg0.copy(), lift0.copy(), np.zeros_like(phys.data.ctrl)
             fn(stance, ph, tg, lift, c.nominal, c.hips, c.abd, c.knee, phys.actuator_kp(), ctrl, phys.actuator_ids,
                *scal)
@@ -60,7 +60,7 @@ def test_control_tick_compiled_equals_interpreted():
         views = phys.controller_views()
         state = [getattr(c, n).copy() for n in names]
         ctrl = views[6].copy()
-        quadruped._tick.py_func(target, 0.005, c._par, *state, c.nominal, c.hips, c.abd, c.knee, c._kp, *views[:6],
+        gait._tick.py_func(target, 0.005, c._par, *state, c.nominal, c.hips, c.abd, c.knee, c._kp, *views[:6],
                                 ctrl, views[7])
         c.update(phys, target, 0.005)
         for n, ref in zip(names, state):

@@ -12,13 +12,12 @@ from scipy.spatial.transform import Rotation
 
 from xionet_sim import frames
 from xionet_sim.errors import ConfigError, SimulationError
+from xionet_sim.sim.gait import leg_fk, leg_ik
 from xionet_sim.sim.imu import ImuModel, get_preset
 from xionet_sim.sim.quadruped import (
     ControllerParams,
     Simulator,
     episode_to_sequence,
-    leg_fk,
-    leg_ik,
     simulate_sequence,
 )
 from xionet_sim.sim.robots import ROBOTS, QuadrupedPhysics, SceneParams, get_robot, load_model

@@ -1,11 +1,19 @@
 """Gymnasium environment: drive a simulated quadruped with velocity commands, observe its IMU.
 
 Action: the commanded (vx, vy, yaw rate) in the trunk frame (m/s, m/s, rad/s), bounded by the
-robot's command limits (``GaitDefaults``: Go2 vx in [-0.8, 1.5], |vy| <= 0.5, |yaw| <= 1.5;
-ANYmal vx in [-0.6, 1.2], |vy| <= 0.3, |yaw| <= 1.0). The gait controller rate-limits it.
-With ``scenario`` set, the command comes from that seeded schedule and the action is ignored
-(passive data collection through the Gymnasium API). An action that is not 3 finite numbers
-raises ConfigError either way (the message names the shape or the non-finite component).
+robot's command limits (``robots.GaitDefaults`` of the robot; ``action_space`` holds them). The
+gait controller rate-limits it. With ``scenario`` set, the command comes from that seeded
+schedule, read at every control tick, and the action is ignored (passive data collection
+through the Gymnasium API). An action that is not 3 finite numbers raises ConfigError either
+way (the message names the shape or the non-finite component).
+
+Episodes: ``reset(seed=s)`` sets the episode up as the generator does for seed ``s``
+(``sim.quadruped.episode_rngs``, ``episode_randomization``, ``build_episode``) and steps through
+the same ``Simulator.advance``; with the same scenario, terrain, mount and ``randomize``, the
+trunk and IMU trajectories are those of ``simulate_sequence(robot, duration, s, options=
+{..., "gait": "trot"})``. ``reset()`` without a seed draws one from the env's ``np_random``. The
+observation that ``reset`` returns is the IMU over the last ``control_dt`` of the settling
+stand (times < 0); the episode's ``t = 0`` is the end of the settling, as in the generator.
 
 Observation: the IMU samples of the last ``control_dt`` seconds, shape ``(control_dt * 200, 6)``
 float32, channels gyro x, y, z (rad/s) then accel x, y, z (m/s^2), sensor frame. Every preset
@@ -13,7 +21,7 @@ is sampled at 200 Hz here, keeping its own anti-alias bandwidth (a 100 Hz sensor
 cutoff), so that the shape is the same for every IMU. The IMU model runs per step on that
 step's physics samples: bias processes carry over between steps; the zero-phase anti-alias
 filter sees only the current step (small edge effects, unlike the generator's whole-sequence
-filter).
+filter), so the IMU *readings* differ from a generated sequence's while the motion is the same.
 
 Reward: minus the norm of (achieved - commanded) planar velocity and yaw rate over the step.
 Termination: a fall (trunk tilt or height limits). Truncation: ``episode_seconds``.
@@ -32,19 +40,19 @@ import numpy as np
 
 from .. import frames
 from ..errors import ConfigError, SimulationError
+from ..sim.gait import CONTROL_RATE_HZ, command_limits
 from ..sim.imu import ImuModel, get_preset
 from ..sim.quadruped import (
     CONTACT_THRESHOLD_N,
-    CONTROL_RATE_HZ,
-    PHYSICS_DT,
-    ControllerParams,
+    Chunk,
     Simulator,
-    apply_randomization,
+    build_episode,
     center_velocities,
-    draw_randomization,
+    episode_randomization,
+    episode_rngs,
 )
-from ..sim.robots import QuadrupedPhysics, SceneParams, get_robot
-from ..sim.scenarios import CommandLimits, make_schedule
+from ..sim.robots import QuadrupedPhysics, get_robot
+from ..sim.scenarios import make_schedule
 
 OBS_RATE_HZ = 200.0
 RENDER_SIZE = (240, 320)
@@ -109,37 +117,30 @@ class QuadrupedEnv(gym.Env):
     # ---- gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        rng_dr, rng_sched, rng_imu = (np.random.default_rng(int(s)) for s in self.np_random.integers(2**31, size=3))
-        if self.randomize:
-            rnd = draw_randomization(self.spec_robot, rng_dr, self.terrain, "trot")
-            scene = SceneParams(rnd.terrain, rnd.friction, max(rnd.roughness_m, 1e-4), rnd.slope_rad, rnd.terrain_seed)
-        else:
-            rnd, scene = None, SceneParams(self.terrain if self.terrain != "random" else "flat")
-        self.sim = Simulator.build(self.spec_robot, scene, ControllerParams(gait="trot"))
-        if rnd is not None:
-            apply_randomization(self.sim, rnd, self.mount)
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31))
+        rng_dr, rng_sched, rng_imu = episode_rngs(episode_seed)
+        rnd = episode_randomization(self.spec_robot, rng_dr, self.randomize, self.terrain, "trot")
+        self.sim = build_episode(self.spec_robot, rnd, self.mount)
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        self.sim.reset()
+        settle = self.sim.reset()
         self.imu_model = ImuModel(self.imu_spec, rng_imu)
         self.schedule = None
         if self.scenario is not None:
-            self.schedule = make_schedule(self.scenario, self.episode_seconds + 1.0, rng_sched,
-                                          CommandLimits.from_gait(self.spec_robot.gait))
+            self.schedule = make_schedule(self.scenario, self.episode_seconds, rng_sched,
+                                          command_limits(self.spec_robot.gait, rnd.gait))
         self.t = 0.0
-        obs, info, _ = self._advance(np.zeros(3))
-        self.t = 0.0
+        obs, info, _ = self._observe(settle.last(self.ticks * self.sim.substeps))
         return obs, info
 
     def step(self, action):
         if self.sim is None:
             raise SimulationError("QuadrupedEnv.step called before reset")
         action = np.clip(_checked_action(action), self.action_space.low, self.action_space.high)
-        if self.schedule is not None:
-            action = np.asarray(self.schedule(self.t), dtype=np.float64)
+        command = self.schedule if self.schedule is not None else action
         try:
-            obs, info, err = self._advance(action)
+            obs, info, err = self._observe(self.sim.advance(command, self.ticks))
             terminated = False
         except SimulationError as exc:
             obs = np.zeros(self.observation_space.shape, dtype=np.float32)
@@ -168,28 +169,16 @@ class QuadrupedEnv(gym.Env):
             self._renderer = None
 
     # ---- internals ----------------------------------------------------------------------
-    def _advance(self, command: np.ndarray):
-        """Run one control_dt with ``command``; return (observation, info, tracking error)."""
-        sim = self.sim
-        phys, m, d = sim.phys, sim.phys.model, sim.phys.data
-        sub = sim.substeps
-        n = self.ticks * sub
-        sens = np.empty((n, m.nsensordata))
-        cmds = np.empty((n, 3))
-        dt_c = 1.0 / CONTROL_RATE_HZ
-        k = 0
-        for _ in range(self.ticks):
-            cmd = sim.controller.update(phys, command, dt_c)
-            for _ in range(sub):
-                mujoco.mj_step(m, d)
-                sens[k] = d.sensordata
-                cmds[k] = cmd
-                k += 1
-        sim.check_fall(self.t)
+    def _observe(self, chunk: Chunk):
+        """Observation, info and tracking error of one control step's physics rows.
+
+        The velocities are centred within the chunk; the last row keeps MuJoCo's own (its
+        successor is not simulated yet), and no observation sample falls on it."""
+        phys = self.sim.phys
+        sens, cmds, t_phys = chunk.sensordata, chunk.command, chunk.t
         center_velocities(sens, sens[-1], phys)
         sl = phys.sensor_slice
         mount = self.mount
-        t_phys = self.t + np.arange(n) * PHYSICS_DT
         reading = self.imu_model.measure(t_phys, sens[:, sl(f"{mount}_gyro")], sens[:, sl(f"{mount}_accel")])
         idx = reading.index
         obs = np.concatenate([reading.gyro, reading.accel], axis=1).astype(np.float32)

@@ -1,20 +1,14 @@
-"""A velocity-command gait controller for position-controlled quadrupeds, the 1 kHz episode
-runner that records ideal IMU signals, and :func:`simulate_sequence` for the generator.
+"""The quadruped episode runner, its domain randomisation and :func:`simulate_sequence`, the
+generator's entry point. The gait controller it drives is :mod:`xionet_sim.sim.gait`.
 
-The controller is the recipe DESIGN.md records as known to walk a Go2-sized model (no
-learning): a phase clock per gait; stance feet, starting from their actual touchdown point,
-move in the trunk frame at ``-(v + omega x r)`` so that the trunk moves at the commanded
-velocity; swing feet travel to a Raibert foothold ``hip + v T_stance / 2 + k (v - v_cmd)``;
-analytic 3-DoF leg inverse kinematics turns foot targets into joint targets for the position
-actuators; a small clamped integral on the velocity error removes steady-state under-tracking;
-the command is rate-limited. One addition was needed: stance joint targets are offset by the
-deflection the robot's weight causes in the position servos (``ControllerParams.load_feedforward``);
-without it the hip-abduction servos twist the trunk in yaw by ~3 deg at every diagonal load
-change of a trot (yaw-rate swings of +-0.9 rad/s). A slow integral leveller tilts the
-stance foot-height plane against the trunk's tilt (``level_gain``): on slopes the downhill
-legs extend and the trunk stays within a few degrees of level (without it a Go2 walking
-sideways across an 8 deg slope falls). Long stops switch to an all-feet-down stand
-(stop-and-go); short ones step in place. Gaits: trot (default) and a 4-beat walk.
+One loop steps the robot: :meth:`Simulator.advance` runs a number of control ticks (the
+controller at :data:`~xionet_sim.sim.gait.CONTROL_RATE_HZ`, MuJoCo at 1 kHz between them) and
+records every physics step. :meth:`Simulator.run` is one ``advance`` over a whole episode; the
+Gymnasium environment (:mod:`xionet_sim.envs.quadruped`) calls it once per ``env.step``, the
+way gymnasium's ``MujocoEnv.do_simulation`` serves every MuJoCo env. Both set an episode up
+with the same functions (:func:`episode_rngs`, :func:`episode_randomization`,
+:func:`build_episode`), so an env episode reset with a generator seed replays the generated
+sequence's motion.
 
 Timing (MuJoCo semantics, DESIGN.md): ``mj_step`` first evaluates the sensors for the current
 state and then integrates, so after step ``k`` (which starts at ``t_k = k h``) ``sensordata``
@@ -32,374 +26,58 @@ strapdown check then drifts by ~0.8 m in 10 s.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import mujoco
 import numpy as np
 
 from .. import frames
-from .._numba import njit
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, resample, validate
 from ..errors import ConfigError, SimulationError
+from .gait import CONTROL_RATE_HZ, GAITS, ControllerParams, GaitController, command_limits
 from .orientation_filter import mahony
 from .robots import QuadrupedPhysics, RobotSpec, SceneParams, get_robot, ground_height, load_model
 
 SIMULATOR = "xionet_sim.quadruped"
 VERSION = "1"
 
+# ---- episode runner -------------------------------------------------------------------------
 PHYSICS_DT = 0.001
 """MuJoCo timestep of the bundled models, s (divides 1/200 s)."""
-CONTROL_RATE_HZ = 200.0
-"""Rate at which the controller recomputes joint targets (the physics runs at 1 kHz)."""
 SETTLE_S = 0.6
 """Standing time before recording starts, s (the robot settles on its feet)."""
 MAX_TILT_RAD = math.radians(50.0)
-"""Trunk tilt beyond which the episode counts as a fall."""
+"""Trunk tilt beyond which the episode counts as a fall, rad."""
 FALL_CHECK_TICKS = 10
 """Fall detection runs every this many control ticks (20 Hz)."""
 MIN_HEIGHT_FRACTION = 0.45
 """Trunk height above the feet, as a fraction of the standing height, below which it is a fall."""
-IDLE_SPEED = 0.03
-"""Command magnitude (m/s or rad/s) below which the robot counts as idle."""
 TAIL_S = 0.05
 """Extra simulated time so that a jittered, resampled sequence still covers the duration, s."""
 GROUND_PROBE_M = 5.0
 """Height from which the ground is probed by a downward ray when placing the robot, m."""
 CONTACT_THRESHOLD_N = 1.0
 """Foot normal force above which a foot counts as in contact, N."""
-WALK_SPEED_SCALE = 0.33
-"""The 4-beat walk is slow: its command limits are this fraction of the trot's."""
 
-GAITS = {
-    # name: (phase offsets of the legs FL, FR, RL, RR; duty factor)
-    "trot": ((0.0, 0.5, 0.5, 0.0), 0.5),
-    "walk": ((0.0, 0.5, 0.75, 0.25), 0.75),  # 4-beat: FL, RR, FR, RL
-}
-# A pace (lateral pairs, offsets 0, 0.5, 0, 0.5) was tried with the same controller: it stays
-# up but tracks badly (40-50 % short, yaw drift), since nothing here balances the roll about
-# a lateral support line; it is left out until it has a balance term.
-
-
-(P_LO, P_HI, P_RATE) = (0, 3, 6)
-"""Offsets into ``GaitController._par`` (the controller's constants, one array for the compiled
-tick) of the command limits and rate limits, 3 each; then single entries, then the 4 leg phase
-offsets."""
-(P_TAU, P_KI, P_IMAX, P_IDLE_DELAY, P_HEIGHT_TAU, P_RAIBERT, P_LEVEL_GAIN, P_LEVEL_LIM, P_LOAD_FF, P_WEIGHT, P_DUTY,
- P_PERIOD, P_SWING, P_HEIGHT, P_L1, P_L2) = range(9, 25)
-P_OFFSETS = 25
-P_SIZE = 29
-
-
-@dataclass
-class ControllerParams:
-    """Gains and timing of the controller; defaults suit both bundled robots.
-
-    Attributes:
-        gait: one of :data:`GAITS`.
-        period_s: gait cycle period; ``None`` takes the robot's default for the gait.
-        swing_height_m: foot clearance at mid-swing; ``None`` takes the robot's default.
-        raibert_gain: foothold correction per m/s of velocity error, s.
-        velocity_ki: integral gain on the velocity error, 1/s.
-        velocity_i_max: clamp of the integral term, m/s (and rad/s for yaw).
-        velocity_tau_s: time constant of the velocity estimate's low-pass filter, s.
-        height_tau_s: time constant with which stance feet return to the standing height, s.
-        idle_stand_delay_s: idle time after which the robot stops stepping and stands.
-        height_offset_m: change of the standing height (domain randomisation), m.
-        level_gain: rate (1/s) at which the foot-height plane is tilted, in the trunk frame,
-            against the trunk's tilt from the world vertical (an integral leveller: on a slope
-            the downhill legs extend until the trunk is level).
-        level_max_rad: clamp of that tilt.
-        load_feedforward: offset stance joint targets by the deflection that carrying the
-            robot's weight causes in the position servos (without it the abduction joints
-            twist the trunk in yaw at every diagonal load change of a trot).
-    """
-
-    gait: str = "trot"
-    period_s: float | None = None
-    swing_height_m: float | None = None
-    raibert_gain: float = 0.04
-    velocity_ki: float = 1.0
-    velocity_i_max: float = 0.2
-    velocity_tau_s: float = 0.06
-    height_tau_s: float = 0.05
-    idle_stand_delay_s: float = 1.0
-    height_offset_m: float = 0.0
-    load_feedforward: bool = True
-    level_gain: float = 0.5
-    level_max_rad: float = 0.2
-
-
-def leg_ik(p: np.ndarray, hips: np.ndarray, offsets: np.ndarray, knee_signs: np.ndarray, l1: float, l2: float) -> np.ndarray:
-    """Joint angles (4, 3) that put each foot at ``p`` (4, 3), trunk frame.
-
-    Geometry (see go2.xml): abduction about +x at ``hips``; the thigh joint sits ``offsets``
-    to the side of it; thigh and calf (lengths ``l1``, ``l2``) pitch about +y. In the leg plane
-    the foot is at ``x = -l1 sin q2 - l2 sin(q2 + q3)``, ``z = -l1 cos q2 - l2 cos(q2 + q3)``.
-    Unreachable targets are clamped to the workspace boundary.
-    """
-    r = p - hips
-    x, y, z = r[:, 0], r[:, 1], r[:, 2]
-    L = np.sqrt(np.maximum(y * y + z * z - offsets * offsets, 1e-6))
-    q1 = np.arctan2(z, y) - np.arctan2(-L, offsets)
-    q1 = (q1 + np.pi) % (2.0 * np.pi) - np.pi
-    c3 = (x * x + L * L - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
-    q3 = knee_signs * np.arccos(np.clip(c3, -1.0, 0.9995))
-    gamma = np.arctan2(l2 * np.sin(q3), l1 + l2 * np.cos(q3))
-    q2 = np.arctan2(-x, L) - gamma
-    return np.stack([q1, q2, q3], axis=1)
-
-
-def leg_fk(q: np.ndarray, hips: np.ndarray, offsets: np.ndarray, l1: float, l2: float) -> np.ndarray:
-    """Foot positions (4, 3) in the trunk frame for joint angles ``q`` (4, 3); inverse of
-    :func:`leg_ik` (used by tests against MuJoCo's own kinematics)."""
-    q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2]
-    x = -l1 * np.sin(q2) - l2 * np.sin(q2 + q3)
-    zl = -l1 * np.cos(q2) - l2 * np.cos(q2 + q3)
-    c, s = np.cos(q1), np.sin(q1)
-    y = offsets * c - zl * s
-    z = offsets * s + zl * c
-    return hips + np.stack([x, y, z], axis=1)
-
-
-class GaitController:
-    """Velocity-command controller; call :meth:`update` at :data:`CONTROL_RATE_HZ`.
-
-    Written for speed: a tick is one compiled call (:func:`_tick`, numba when installed) on the
-    controller's state arrays and MjData's buffers, ~3 us against 5 MuJoCo steps of ~12 us
-    each (~45 us interpreted, without numba).
-    """
-
-    def __init__(self, spec: RobotSpec, params: ControllerParams | None = None):
-        self.spec = spec
-        self.params = p = params or ControllerParams()
-        if p.gait not in GAITS:
-            raise ConfigError(f"field 'gait': unknown gait '{p.gait}', expected one of {sorted(GAITS)}")
-        offsets, duty = GAITS[p.gait]
-        self.offsets = np.array(offsets)
-        g = spec.gait
-        default_period = {"trot": g.trot_period_s, "walk": g.walk_period_s}[p.gait]
-        self.period = p.period_s or default_period
-        self.height = spec.standing_height + p.height_offset_m
-        self.hips = np.array([leg.hip for leg in spec.legs])
-        self.abd = np.array([leg.abduction_offset for leg in spec.legs])
-        self.knee = np.array([leg.knee_sign for leg in spec.legs], dtype=float)
-        self.nominal = self.hips + np.stack([np.zeros(4), self.abd, np.full(4, -self.height)], axis=1)
-        # everything else the tick needs, in one array (read-only after construction)
-        scale = WALK_SPEED_SCALE if p.gait == "walk" else 1.0
-        par = np.zeros(P_SIZE)
-        par[P_LO:P_LO + 3] = (g.min_vx * scale, -g.max_vy * scale, -g.max_yaw_rate * scale)
-        par[P_HI:P_HI + 3] = (g.max_vx * scale, g.max_vy * scale, g.max_yaw_rate * scale)
-        par[P_RATE:P_RATE + 3] = (g.max_accel, g.max_accel, g.max_yaw_accel)
-        par[P_OFFSETS:P_OFFSETS + 4] = self.offsets
-        for index, value in ((P_TAU, p.velocity_tau_s), (P_KI, p.velocity_ki), (P_IMAX, p.velocity_i_max),
-                             (P_IDLE_DELAY, p.idle_stand_delay_s), (P_HEIGHT_TAU, p.height_tau_s),
-                             (P_RAIBERT, p.raibert_gain), (P_LEVEL_GAIN, p.level_gain),
-                             (P_LEVEL_LIM, math.tan(p.level_max_rad)), (P_LOAD_FF, float(p.load_feedforward)),
-                             (P_WEIGHT, spec.mass * 9.81), (P_DUTY, duty), (P_PERIOD, self.period),
-                             (P_SWING, p.swing_height_m or g.swing_height_m), (P_HEIGHT, self.height),
-                             (P_L1, spec.thigh_length), (P_L2, spec.calf_length)):
-            par[index] = value
-        self._par = par
-        self.reset()
-
-    # -- state
-    def reset(self, phys: QuadrupedPhysics | None = None) -> None:
-        """Back to standing on the nominal footholds; ``phys`` (when given) caches the servo
-        gains, which domain randomisation may have changed."""
-        self._kp = phys.actuator_kp().copy() if phys is not None else None
-        # the state, as arrays the compiled tick updates in place
-        self._clock = np.array([0.0, 1.0, 1e9])  # gait phase, standing (1/0), idle time (s)
-        self.targets = self.nominal.copy()  # (4, 3) foot targets, trunk frame
-        self.lift = self.nominal.copy()  # (4, 3) where each swing started
-        self.in_stance = np.ones(4, dtype=bool)
-        self.v_filt = np.zeros(3)  # low-passed measured (vx, vy, yaw rate), trunk frame
-        self.integral = np.zeros(3)  # velocity-error integral
-        self.command = np.zeros(3)  # the rate-limited command
-        self.level = np.zeros(2)  # leveller's height-plane slopes
-
-    @property
-    def phase(self) -> float:
-        return float(self._clock[0])
-
-    @property
-    def standing(self) -> bool:
-        """True while all four feet stand (the gait clock is frozen)."""
-        return bool(self._clock[1])
-
-    @property
-    def idle_time(self) -> float:
-        return float(self._clock[2])
-
-    def standing_joint_angles(self) -> np.ndarray:
-        return leg_ik(self.nominal, self.hips, self.abd, self.knee, self.spec.thigh_length, self.spec.calf_length)
-
-    def leg_phases(self) -> np.ndarray:
-        return (self.phase + self.offsets) % 1.0
-
-    # -- one control tick
-    def update(self, phys: QuadrupedPhysics, target_cmd, dt: float) -> np.ndarray:
-        """Advance the gait by ``dt`` towards the commanded (vx, vy, yaw rate) in the trunk
-        frame, write joint targets into ``phys`` and return the rate-limited command."""
-        kp = self._kp if self._kp is not None else phys.actuator_kp()
-        xmat, xpos, qvel, root, site_xpos, feet, ctrl, actuators = phys.controller_views()
-        _tick(np.asarray(target_cmd, dtype=float), float(dt), self._par, self._clock, self.command, self.v_filt,
-              self.integral, self.level, self.in_stance, self.targets, self.lift, self.nominal, self.hips, self.abd,
-              self.knee, kp, xmat, xpos, qvel, root, site_xpos, feet, ctrl, actuators)
-        return self.command.copy()
-
-    @property
-    def foot_targets(self) -> np.ndarray:
-        """(4, 3) current foot targets in the trunk frame, m."""
-        return self.targets.copy()
-
-
-@njit(cache=True)
-def _tick(target, dt, par, clock, command, vf, integ, level, in_stance, tg, lift, nominal, hips, abd, knee, kp, xmat,
-          xpos, qvel, root, site_xpos, feet, ctrl, actuators):
-    """One control tick of :class:`GaitController` (see the module docstring for the recipe):
-    clamp and rate-limit the command, filter the measured trunk velocity, integrate the
-    velocity error, advance the gait clock (touchdown from the actual foot position; a long
-    idle freezes it with all feet down), level, then :func:`_legs`. The state arrays
-    (``clock``, ``command``, ``vf``, ``integ``, ``level``, ``in_stance``, ``tg``, ``lift``)
-    are updated in place; ``xmat``/``xpos``/``qvel``/``site_xpos`` are MjData's buffers
-    (trunk rotation and origin, free-joint velocity at ``root``, foot sites ``feet``)."""
-    # clamp to the robot's limits, then rate-limit
-    cmd = np.empty(3)
-    idle = True
-    for j in range(3):
-        want = min(max(target[j], par[P_LO + j]), par[P_HI + j])
-        step = par[P_RATE + j] * dt
-        c = command[j] + min(max(want - command[j], -step), step)
-        cmd[j] = c
-        idle = idle and abs(c) < IDLE_SPEED
-    command[:] = cmd
-    # measured velocity in the trunk frame: R^T v (R = world from trunk)
-    r00, r01, r10, r11, r20, r21, r22 = xmat[0], xmat[1], xmat[3], xmat[4], xmat[6], xmat[7], xmat[8]
-    v0, v1, v2 = qvel[root], qvel[root + 1], qvel[root + 2]
-    meas = (v0 * r00 + v1 * r10 + v2 * r20, v0 * r01 + v1 * r11 + v2 * r21, qvel[root + 5])
-    a = dt / (par[P_TAU] + dt)
-    standing = clock[1] != 0.0
-    i_max = par[P_IMAX]
-    for j in range(3):
-        vf[j] += a * (meas[j] - vf[j])
-        if standing:
-            integ[j] = 0.0
-        else:
-            integ[j] = min(max(integ[j] + par[P_KI] * (cmd[j] - vf[j]) * dt, -i_max), i_max)
-    clock[2] = clock[2] + dt if idle else 0.0
-    vx, vy, wz = cmd[0] + integ[0], cmd[1] + integ[1], cmd[2] + integ[2]
-
-    if standing and not idle:
-        standing = False
-    duty = par[P_DUTY]
-    stance = np.ones(4, dtype=np.bool_)
-    ph = np.zeros(4)
-    if not standing:
-        clock[0] = (clock[0] + dt / par[P_PERIOD]) % 1.0
-        touchdown = False
-        for i in range(4):
-            ph[i] = (clock[0] + par[P_OFFSETS + i]) % 1.0
-            stance[i] = ph[i] < duty
-            touchdown = touchdown or (stance[i] and not in_stance[i])
-        if touchdown:
-            # stance starts from the actual touchdown point (foot site in the trunk frame)
-            for i in range(4):
-                if stance[i] and not in_stance[i]:
-                    f = feet[i]
-                    d0, d1, d2 = site_xpos[f, 0] - xpos[0], site_xpos[f, 1] - xpos[1], site_xpos[f, 2] - xpos[2]
-                    for j in range(3):
-                        tg[i, j] = d0 * xmat[j] + d1 * xmat[3 + j] + d2 * xmat[6 + j]
-            if clock[2] > par[P_IDLE_DELAY]:
-                # a swing just ended: freeze the clock with every foot on the ground
-                standing = True
-                stance[:] = True
-        for i in range(4):
-            if in_stance[i] and not stance[i]:
-                lift[i] = tg[i]
-    in_stance[:] = stance
-    clock[1] = 1.0 if standing else 0.0
-
-    k_h = min(1.0, dt / par[P_HEIGHT_TAU])
-    half = 0.5 * duty * par[P_PERIOD]
-    rx = par[P_RAIBERT] * (vf[0] - cmd[0])
-    ry = par[P_RAIBERT] * (vf[1] - cmd[1])
-    n_st = 0
-    for i in range(4):
-        n_st += stance[i]
-    load = par[P_WEIGHT] / max(n_st, 1) if par[P_LOAD_FF] != 0.0 else 0.0
-    # integral leveller: the world up direction in the trunk frame is r2; its x, y parts are
-    # the trunk's pitch and roll from level
-    lim = par[P_LEVEL_LIM]
-    level[0] = min(max(level[0] + par[P_LEVEL_GAIN] * r20 * dt, -lim), lim)
-    level[1] = min(max(level[1] + par[P_LEVEL_GAIN] * r21 * dt, -lim), lim)
-    _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, par[P_HEIGHT],
-          level[0], level[1], half, rx, ry, duty, par[P_SWING], par[P_L1], par[P_L2], r20, r21, r22, load)
-
-
-@njit(cache=True)
-def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, h, lv0, lv1, half,
-          rx, ry, duty, swing_height, l1, l2, r20, r21, r22, load):
-    """The per-leg part of :func:`_tick`: move each foot target (stance feet
-    at ``-(v + omega x r)``, lowered onto the levelled height plane; swing feet along a smooth
-    step towards the Raibert foothold), solve its IK, offset stance legs by the load
-    deflection (``load`` > 0) and write the 12 joint targets into ``ctrl[actuators]``.
-    ``tg`` (4, 3) is updated in place."""
-    for i in range(4):
-        x, y, z = tg[i, 0], tg[i, 1], tg[i, 2]
-        if stance[i]:
-            x, y = x - (vx - wz * y) * dt, y - (vy + wz * x) * dt
-            z += (-h + lv0 * x + lv1 * y - z) * k_h
-        else:
-            si = min(max((ph[i] - duty) / (1.0 - duty), 0.0), 1.0)
-            nx, ny = nominal[i, 0], nominal[i, 1]
-            fx = nx + (vx - wz * ny) * half + rx
-            fy = ny + (vy + wz * nx) * half + ry
-            b = si * si * (3.0 - 2.0 * si)
-            lx, ly, lz = lift[i, 0], lift[i, 1], lift[i, 2]
-            x = lx + (fx - lx) * b
-            y = ly + (fy - ly) * b
-            z_end = -h + lv0 * fx + lv1 * fy
-            z = lz + (z_end - lz) * b + swing_height * 0.5 * (1.0 - math.cos(2.0 * math.pi * si))
-        tg[i, 0], tg[i, 1], tg[i, 2] = x, y, z
-        q1, q2, q3 = _leg_ik_scalar(x - hips[i, 0], y - hips[i, 1], z - hips[i, 2], abd[i], knee[i], l1, l2)
-        if stance[i] and load != 0.0:
-            # load feed-forward: offset the targets by the servo deflection tau / kp under the
-            # joint torques tau = -J_z^T F that balance a vertical ground reaction F = load
-            # (J_z: d(foot world z)/dq)
-            j1, j2, j3 = _vertical_jacobian(q1, q2, q3, abd[i], l1, l2, r20, r21, r22)
-            q1, q2, q3 = q1 - j1 * load / kp[i, 0], q2 - j2 * load / kp[i, 1], q3 - j3 * load / kp[i, 2]
-        ctrl[actuators[3 * i]] = q1
-        ctrl[actuators[3 * i + 1]] = q2
-        ctrl[actuators[3 * i + 2]] = q3
-
-
-@njit(cache=True)
-def _leg_ik_scalar(x, y, z, off, knee, l1, l2):
-    """:func:`leg_ik` for one leg, foot relative to its hip, in scalar floats."""
-    L = math.sqrt(max(y * y + z * z - off * off, 1e-6))
-    q1 = math.atan2(z * off + y * L, y * off - z * L)
-    c3 = (x * x + L * L - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
-    q3 = knee * math.acos(min(max(c3, -1.0), 0.9995))
-    q2 = math.atan2(-x, L) - math.atan2(l2 * math.sin(q3), l1 + l2 * math.cos(q3))
-    return q1, q2, q3
-
-
-@njit(cache=True)
-def _vertical_jacobian(q1, q2, q3, off, l1, l2, r20, r21, r22):
-    """d(foot world z)/dq for one leg: the analytic derivative of :func:`leg_fk` projected
-    on the world vertical (``r2*`` = last row of the world-from-trunk rotation)."""
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s2, c2 = math.sin(q2), math.cos(q2)
-    s23, c23 = math.sin(q2 + q3), math.cos(q2 + q3)
-    zl = -l1 * c2 - l2 * c23
-    # d/dq1: (0, -off s1 - zl c1, off c1 - zl s1)
-    j1 = r21 * (-off * s1 - zl * c1) + r22 * (off * c1 - zl * s1)
-    # d/dq2, d/dq3: (dx, -dzl s1, dzl c1)
-    dx2, dzl2 = -l1 * c2 - l2 * c23, l1 * s2 + l2 * s23
-    dx3, dzl3 = -l2 * c23, l2 * s23
-    j2 = r20 * dx2 + (-r21 * s1 + r22 * c1) * dzl2
-    j3 = r20 * dx3 + (-r21 * s1 + r22 * c1) * dzl3
-    return j1, j2, j3
+# ---- domain randomisation (ranges of :func:`draw_randomization`) ----------------------------
+TERRAIN_WEIGHTS = {"flat": 0.5, "rough": 0.3, "slope": 0.2}
+"""Probability of each terrain when the terrain is drawn."""
+FRICTION_RANGE = (0.5, 1.1)
+"""Sliding friction coefficient, uniform."""
+ROUGHNESS_RANGE_M = (0.005, 0.02)
+"""Rms bump height of the rough terrain, m, uniform."""
+SLOPE_MAX_RAD = math.radians(8.0)
+"""Largest incline of the slope terrain (either way), rad."""
+IMU_MISALIGN_SIGMA_RAD = math.radians(1.0)
+"""Standard deviation of the IMU's mounting rotation per axis, rad."""
+IMU_LEVER_MAX_M = 0.005
+"""Largest offset of the IMU from its nominal site per axis, m, uniform."""
+PERIOD_SCALE_RANGE = (0.9, 1.1)
+"""Relative change of the gait period, uniform."""
+WALK_PROBABILITY = 0.2
+"""Probability of the 4-beat walk when the gait is drawn (never on slopes)."""
+PAYLOAD_SIDE_M = 0.05
+"""The payload is treated as a cube of this side for its inertia, m."""
 
 
 # ---- episodes -----------------------------------------------------------------------------
@@ -424,12 +102,34 @@ class Episode:
 
 
 @dataclass
+class Chunk:
+    """The physics steps of one :meth:`Simulator.advance` call, one row per step (row ``k`` =
+    the state at ``t[k]``, s). Velocities are as MuJoCo holds them, half a step late: centre
+    them with :func:`center_velocities` before use. ``command`` (n, 3) is the rate-limited
+    command and ``standing`` (n,) the controller's all-feet-down flag of each row's tick."""
+
+    t: np.ndarray
+    sensordata: np.ndarray
+    command: np.ndarray
+    standing: np.ndarray
+
+    def last(self, n: int) -> Chunk:
+        """The last ``n`` rows."""
+        return Chunk(self.t[-n:], self.sensordata[-n:], self.command[-n:], self.standing[-n:])
+
+
+@dataclass
 class Simulator:
-    """A robot in a scene with its controller, ready to run episodes."""
+    """A robot in a scene with its controller, ready to run episodes.
+
+    ``tick`` counts control ticks since the end of :meth:`reset` (the episode's ``t = 0``;
+    negative while settling); a schedule given to :meth:`advance` is read at ``tick / 200 Hz``.
+    """
 
     spec: RobotSpec
     phys: QuadrupedPhysics
     controller: GaitController
+    tick: int = field(default=0, init=False)
 
     @classmethod
     def build(cls, robot: str | RobotSpec, scene: SceneParams | None = None, params: ControllerParams | None = None):
@@ -443,8 +143,10 @@ class Simulator:
     def substeps(self) -> int:
         return round(1.0 / (CONTROL_RATE_HZ * PHYSICS_DT))
 
-    def reset(self) -> None:
-        """Put the robot standing over the origin, feet on the ground, and let it settle."""
+    def reset(self) -> Chunk:
+        """Put the robot standing over the origin, feet on the ground, and let it settle for
+        :data:`SETTLE_S` with a zero command. Returns the settling steps (``t < 0``); the
+        episode's clock then stands at ``t = 0``."""
         m, d, phys, ctl = self.phys.model, self.phys.data, self.phys, self.controller
         mujoco.mj_resetData(m, d)
         q0 = ctl.standing_joint_angles()
@@ -456,11 +158,11 @@ class Simulator:
         phys.set_joint_targets(q0)
         mujoco.mj_forward(m, d)
         ctl.reset(phys)
-        zero = np.zeros(3)
-        for _ in range(round(SETTLE_S * CONTROL_RATE_HZ)):
-            ctl.update(phys, zero, 1.0 / CONTROL_RATE_HZ)
-            mujoco.mj_step(m, d, self.substeps)
+        settle = round(SETTLE_S * CONTROL_RATE_HZ)
+        self.tick = -settle
+        chunk = self.advance(np.zeros(3), settle)
         self.check_fall(0.0)
+        return chunk
 
     def check_fall(self, t: float) -> None:
         """Raise SimulationError when the trunk tilts or sinks beyond the fall limits."""
@@ -474,38 +176,54 @@ class Simulator:
                 f"limits {math.degrees(MAX_TILT_RAD):.0f} deg, {MIN_HEIGHT_FRACTION * self.controller.height:.3f} m)"
             )
 
-    def run(self, schedule, duration: float) -> Episode:
-        """Follow ``schedule`` (t -> command) for ``duration`` s, recording every physics step.
+    def advance(self, command, ticks: int) -> Chunk:
+        """Run ``ticks`` control ticks from the current state, recording every physics step.
 
-        The controller runs every ``substeps`` physics steps; each ``mj_step`` is followed by
-        a copy of ``sensordata``, which then describes the state at the start of that step.
-        Raises :class:`SimulationError` on a fall (checked every FALL_CHECK_TICKS control ticks).
+        ``command`` is a fixed (vx, vy, yaw rate) in the trunk frame or a schedule
+        ``t -> command`` read at each tick's time. Each tick the controller runs once, then
+        ``substeps`` ``mj_step`` calls, each followed by a copy of ``sensordata`` (the state at
+        the start of that step). Raises :class:`SimulationError` on a fall (checked every
+        :data:`FALL_CHECK_TICKS` ticks of the episode clock, from ``t = 0``).
         """
         m, d, phys, ctl = self.phys.model, self.phys.data, self.phys, self.controller
         sub = self.substeps
-        ticks = round(duration * CONTROL_RATE_HZ)
-        n = ticks * sub
-        sens = np.empty((n, m.nsensordata))
+        sens = np.empty((ticks * sub, m.nsensordata))
         cmds = np.empty((ticks, 3))
         standing = np.empty(ticks, dtype=bool)
+        if callable(command):
+            schedule = command
+        else:
+            fixed = np.asarray(command, dtype=float)
+            def schedule(t):
+                return fixed
         dt_c = 1.0 / CONTROL_RATE_HZ
         step = mujoco.mj_step
         sd = d.sensordata
+        first = self.tick
         k = 0
-        for i in range(ticks):
+        for j in range(ticks):
+            i = first + j
             t = i * dt_c
-            cmds[i] = ctl.update(phys, schedule(t), dt_c)
-            standing[i] = ctl.standing
+            cmds[j] = ctl.update(phys, schedule(t), dt_c)
+            standing[j] = ctl.standing
             for _ in range(sub):
                 step(m, d)
                 sens[k] = sd
                 k += 1
-            if i % FALL_CHECK_TICKS == 0:
+            self.tick = i + 1
+            if i % FALL_CHECK_TICKS == 0 and i >= 0:  # settling (t < 0) is checked once, at its end
                 self.check_fall(t)
-        step(m, d)
-        center_velocities(sens, d.sensordata, phys)
-        t_phys = np.arange(n) * PHYSICS_DT
-        return Episode(t_phys, sens, np.repeat(cmds, sub, axis=0), np.repeat(standing, sub), dict(phys._slices))
+        t_phys = (first * sub + np.arange(ticks * sub)) * PHYSICS_DT
+        return Chunk(t_phys, sens, np.repeat(cmds, sub, axis=0), np.repeat(standing, sub))
+
+    def run(self, schedule, duration: float) -> Episode:
+        """Follow ``schedule`` (t -> command) for ``duration`` s from the current state (right
+        after :meth:`reset`: from ``t = 0``): one :meth:`advance`, then one more step whose
+        sensors centre the last row's velocities."""
+        chunk = self.advance(schedule, round(duration * CONTROL_RATE_HZ))
+        mujoco.mj_step(self.phys.model, self.phys.data)
+        center_velocities(chunk.sensordata, self.phys.data.sensordata, self.phys)
+        return Episode(chunk.t, chunk.sensordata, chunk.command, chunk.standing, dict(self.phys._slices))
 
 
 def center_velocities(sens: np.ndarray, next_row: np.ndarray, phys: QuadrupedPhysics) -> None:
@@ -526,7 +244,8 @@ def center_velocities(sens: np.ndarray, next_row: np.ndarray, phys: QuadrupedPhy
             block[-1] = 0.5 * (block[-1] + next_row[sl])
 
 
-# ---- domain randomisation and the generator entry point -----------------------------------
+
+# ---- domain randomisation -----------------------------------------------------------------
 
 @dataclass
 class Randomization:
@@ -555,15 +274,6 @@ class Randomization:
     period_scale: float = 1.0
     gait: str = "trot"
 
-
-TERRAIN_WEIGHTS = {"flat": 0.5, "rough": 0.3, "slope": 0.2}
-FRICTION_RANGE = (0.5, 1.1)
-ROUGHNESS_RANGE_M = (0.005, 0.02)
-SLOPE_MAX_RAD = math.radians(8.0)
-IMU_MISALIGN_SIGMA_RAD = math.radians(1.0)
-IMU_LEVER_MAX_M = 0.005
-PERIOD_SCALE_RANGE = (0.9, 1.1)
-WALK_PROBABILITY = 0.2
 
 
 def draw_randomization(spec: RobotSpec, rng: np.random.Generator, terrain: str = "random", gait: str = "random") -> Randomization:
@@ -598,8 +308,7 @@ def apply_randomization(sim: Simulator, rnd: Randomization, mount: str) -> None:
     m, phys = sim.phys.model, sim.phys
     if phys.payload_id >= 0:
         m.body_mass[phys.payload_id] = max(rnd.payload_kg, 1e-3)
-        side = 0.05  # payload treated as a 5 cm cube for its inertia
-        m.body_inertia[phys.payload_id] = max(rnd.payload_kg, 1e-3) * side**2 / 6.0
+        m.body_inertia[phys.payload_id] = max(rnd.payload_kg, 1e-3) * PAYLOAD_SIDE_M**2 / 6.0
         top = m.body_pos[phys.payload_id, 2]
         m.body_pos[phys.payload_id] = (rnd.payload_pos[0], rnd.payload_pos[1], top)
     ids = phys.actuator_ids
@@ -639,6 +348,40 @@ def episode_to_sequence(ep: Episode, name: str, mount: str, imu_model, meta: dic
     )
 
 
+
+# ---- one episode's set-up, shared by the generator and the environment ----------------------
+
+def episode_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """The random streams of the episode with ``seed``: (domain randomisation, command
+    schedule, IMU error model), spawned from one ``SeedSequence``. :func:`simulate_sequence`
+    and ``QuadrupedEnv.reset(seed=...)`` both draw from these, so the same seed gives the same
+    episode in either."""
+    root = np.random.SeedSequence(int(seed))
+    rng_dr, rng_sched, rng_imu = (np.random.default_rng(s) for s in root.spawn(3))
+    return rng_dr, rng_sched, rng_imu
+
+
+def episode_randomization(spec: RobotSpec, rng: np.random.Generator, randomize: bool, terrain: str = "random",
+                          gait: str = "random") -> Randomization:
+    """The episode's :class:`Randomization`: drawn from ``rng`` when ``randomize``, else the
+    nominal values on ``terrain`` with ``gait`` ("random" is then flat ground and the trot)."""
+    if randomize:
+        return draw_randomization(spec, rng, terrain, gait)
+    return Randomization(terrain="flat" if terrain == "random" else terrain, gait="trot" if gait == "random" else gait)
+
+
+def build_episode(spec: RobotSpec, rnd: Randomization, mount: str) -> Simulator:
+    """The simulator of one episode, not yet reset: the scene and gait (period scaled by
+    ``rnd.period_scale``) of ``rnd``, with its payload, servo gains and IMU mounting applied."""
+    scene = SceneParams(rnd.terrain, rnd.friction, max(rnd.roughness_m, 1e-4), rnd.slope_rad, rnd.terrain_seed)
+    params = ControllerParams(gait=rnd.gait, period_s=spec.gait.period_for(rnd.gait) * rnd.period_scale)
+    sim = Simulator.build(spec, scene, params)
+    apply_randomization(sim, rnd, mount)
+    return sim
+
+
+# ---- the generator entry point --------------------------------------------------------------
+
 @dataclass
 class SimOptions:
     """Options of :func:`simulate_sequence` (the generator passes them as a dict).
@@ -677,6 +420,7 @@ def check_options(platform: str, options: dict) -> SimOptions:
     return opts
 
 
+
 def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mems", options: dict | None = None) -> ImuSequence:
     """One validated 200 Hz quadruped sequence (the generator's entry point).
 
@@ -688,26 +432,15 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mem
     """
     from ..config import from_dict
     from .imu import ImuModel, get_preset
-    from .scenarios import CommandLimits, make_schedule
+    from .scenarios import make_schedule
 
     opts = from_dict(SimOptions, dict(options or {}), "simulate_sequence options")
     spec = get_robot(platform)
-    root = np.random.SeedSequence(int(seed))
-    rng_dr, rng_sched, rng_imu = (np.random.default_rng(s) for s in root.spawn(3))
-    if opts.randomize:
-        rnd = draw_randomization(spec, rng_dr, opts.terrain, opts.gait)
-    else:
-        rnd = Randomization(terrain="flat" if opts.terrain == "random" else opts.terrain,
-                            gait="trot" if opts.gait == "random" else opts.gait)
-    scene = SceneParams(rnd.terrain, rnd.friction, max(rnd.roughness_m, 1e-4), rnd.slope_rad, rnd.terrain_seed)
-    g = spec.gait
-    base_period = {"trot": g.trot_period_s, "walk": g.walk_period_s}.get(rnd.gait, g.trot_period_s)
-    params = ControllerParams(gait=rnd.gait, period_s=base_period * rnd.period_scale)
-    sim = Simulator.build(spec, scene, params)
-    apply_randomization(sim, rnd, opts.mount)
+    rng_dr, rng_sched, rng_imu = episode_rngs(seed)
+    rnd = episode_randomization(spec, rng_dr, opts.randomize, opts.terrain, opts.gait)
+    sim = build_episode(spec, rnd, opts.mount)
     sim.reset()
-    scale = WALK_SPEED_SCALE if rnd.gait == "walk" else 1.0
-    schedule = make_schedule(opts.scenario, duration, rng_sched, CommandLimits.from_gait(g, scale))
+    schedule = make_schedule(opts.scenario, duration, rng_sched, command_limits(spec.gait, rnd.gait))
     ep = sim.run(schedule, duration + TAIL_S)
     imu_spec = get_preset(imu)
     name = opts.name or f"{spec.name}_{int(seed):06d}"

@@ -81,19 +81,35 @@ class SitePose:
 
 @dataclass(frozen=True)
 class GaitDefaults:
-    """Per-robot gait timing and command limits (SI units)."""
+    """Per-robot gait timing and command limits (SI units); the defaults are the Go2's.
+
+    This is where command limits are stated: ``scenarios.CommandLimits`` defaults to these,
+    ``gait.command_limits`` scales them for the walk, and the controller and the
+    environments' action spaces read them from the robot.
+    """
 
     trot_period_s: float = 0.36
+    """Gait-cycle period of the trot, s."""
     walk_period_s: float = 0.64
+    """Gait-cycle period of the 4-beat walk, s."""
     swing_height_m: float = 0.07
+    """Foot clearance at mid-swing, m."""
     max_vx: float = 1.5
+    """Largest forward speed command, m/s."""
     min_vx: float = -0.8
+    """Largest backward speed command (negative), m/s."""
     max_vy: float = 0.5
+    """Largest sideways speed command (either side), m/s."""
     max_yaw_rate: float = 1.5
+    """Largest yaw-rate command (either way), rad/s."""
     max_accel: float = 1.0
     """Command rate limit on vx, vy, m/s^2."""
     max_yaw_accel: float = 2.0
     """Command rate limit on the yaw rate, rad/s^2."""
+
+    def period_for(self, gait: str) -> float:
+        """The default cycle period of ``gait`` ("walk"; anything else is the trot's), s."""
+        return self.walk_period_s if gait == "walk" else self.trot_period_s
 
 
 @dataclass(frozen=True)
@@ -336,7 +352,7 @@ class QuadrupedPhysics:
 
     Index arrays are resolved once, so each accessor is a cheap slice. Sensor values are
     those of the last ``mj_forward``/``mj_step`` evaluation: after ``mj_step`` they describe
-    the state *before* the step (see :func:`xionet_sim.sim.quadruped.run_episode`).
+    the state *before* the step (see :meth:`xionet_sim.sim.quadruped.Simulator.advance`).
     """
 
     MOUNTS = ("imu", "phone")

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
+from .robots import GaitDefaults
 
 GRID_HZ = 100.0
 """Sampling rate of the precomputed command profile, Hz."""
@@ -26,14 +27,16 @@ MIXED_BLOCK_S = (8.0, 25.0)
 
 @dataclass(frozen=True)
 class CommandLimits:
-    """Command bounds and rate limits (SI units); see ``GaitDefaults`` of each robot."""
+    """Command bounds and rate limits (SI units: m/s, rad/s, m/s^2, rad/s^2). The defaults are
+    ``robots.GaitDefaults``' (the Go2's); a robot's own come from :meth:`from_gait` (or
+    ``gait.command_limits``, which also scales them for the walk)."""
 
-    max_vx: float = 1.5
-    min_vx: float = -0.8
-    max_vy: float = 0.5
-    max_yaw_rate: float = 1.5
-    max_accel: float = 1.0
-    max_yaw_accel: float = 2.0
+    max_vx: float = GaitDefaults.max_vx
+    min_vx: float = GaitDefaults.min_vx
+    max_vy: float = GaitDefaults.max_vy
+    max_yaw_rate: float = GaitDefaults.max_yaw_rate
+    max_accel: float = GaitDefaults.max_accel
+    max_yaw_accel: float = GaitDefaults.max_yaw_accel
 
     @classmethod
     def from_gait(cls, gait, scale: float = 1.0) -> CommandLimits:
