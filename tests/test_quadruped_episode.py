@@ -3,12 +3,17 @@ the loop of both, ``episode_rngs`` their random streams; defaults are stated onc
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
 
+from xionet_sim.commands import generate as generate_cmd
 from xionet_sim.envs.quadruped import QuadrupedEnv
 from xionet_sim.sim.gait import P_HI, P_LO, P_RATE, WALK_SPEED_SCALE, ControllerParams, GaitController, command_limits
+from xionet_sim.sim.generate import GenerateConfig
 from xionet_sim.sim.quadruped import CONTROL_RATE_HZ, Simulator, center_velocities, episode_rngs, simulate_sequence
 from xionet_sim.sim.robots import GaitDefaults, SceneParams, get_robot
 from xionet_sim.sim.scenarios import CommandLimits, make_schedule
@@ -90,3 +95,15 @@ def test_command_limits_are_the_robots_gait_defaults():
         trot = command_limits(g, "trot")
         np.testing.assert_array_equal(env.action_space.high, np.float32([trot.max_vx, trot.max_vy, trot.max_yaw_rate]))
 
+
+def test_generate_help_states_the_config_defaults(monkeypatch):
+    """The help texts read GenerateConfig's defaults: change one and the help follows."""
+    fields = {f.name: f for f in dataclasses.fields(GenerateConfig)}
+    monkeypatch.setattr(fields["sequences"], "default", 123)
+    monkeypatch.setattr(fields["duration"], "default", 4.5)
+    parser = argparse.ArgumentParser(prog="x")
+    generate_cmd.register(parser.add_subparsers())
+    sub = parser._subparsers._group_actions[0].choices["generate"]
+    helps = {a.dest: a.help for a in sub._actions}
+    assert "(default 123)" in helps["sequences"] and "(default 4.5)" in helps["duration"]
+    assert f"(default {GenerateConfig.max_attempts})" in helps["max_attempts"]

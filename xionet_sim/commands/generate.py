@@ -19,8 +19,19 @@ FLAG_FIELDS = ("platform", "sequences", "duration", "imu", "seed", "out", "worke
                "ray_address")
 
 
+def _defaults() -> dict:
+    """``GenerateConfig``'s field defaults (the one place they are stated), for the help texts."""
+    import dataclasses
+
+    from ..sim.generate import GenerateConfig
+
+    return {f.name: f.default for f in dataclasses.fields(GenerateConfig) if f.default is not dataclasses.MISSING}
+
+
 def register(subparsers) -> None:
     from ..sim.generate import SIMULATORS
+
+    d = _defaults()
 
     p = subparsers.add_parser(
         "generate",
@@ -29,21 +40,21 @@ def register(subparsers) -> None:
         "resumable (stored sequences are skipped) and deterministic whatever the worker count.",
     )
     p.add_argument("--config", type=Path, help="TOML file with a [generate] table (flags given here override it)")
-    p.add_argument("--platform", help=f"simulator: {', '.join(sorted(SIMULATORS))} (default go2)")
-    p.add_argument("--sequences", type=int, help="number of sequences (default 10)")
-    p.add_argument("--duration", type=float, help="seconds per sequence (default 60)")
+    p.add_argument("--platform", help=f"simulator: {', '.join(sorted(SIMULATORS))} (default {d['platform']})")
+    p.add_argument("--sequences", type=int, help=f"number of sequences (default {d['sequences']})")
+    p.add_argument("--duration", type=float, help=f"seconds per sequence (default {d['duration']:g})")
     p.add_argument("--imu", help="IMU preset (ideal, tactical, mems, phone, phone_2g, aliases) or a .toml file; default per platform")
-    p.add_argument("--seed", type=int, help="dataset seed (default 0)")
+    p.add_argument("--seed", type=int, help=f"dataset seed (default {d['seed']})")
     p.add_argument("--out", help="store directory")
-    p.add_argument("--workers", type=int, help="parallel simulator processes (default 1)")
-    p.add_argument("--backend", choices=("process", "ray"), help="parallel backend (default process; ray needs xionet-sim[ray])")
+    p.add_argument("--workers", type=int, help=f"parallel simulator processes (default {d['workers']})")
+    p.add_argument("--backend", choices=("process", "ray"), help=f"parallel backend (default {d['backend']}; ray needs xionet-sim[ray])")
     p.add_argument("--ray-address", dest="ray_address", metavar="ADDRESS",
                    help="with --backend ray: the cluster to join (ray://HEAD:10001, auto; default $RAY_ADDRESS, "
                    "else a local instance with --workers CPUs); see docs/scaling.md")
     p.add_argument("--scenario", help="scenario family, passed to the simulator as option 'scenario'")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="simulator option (repeatable)")
-    p.add_argument("--splits", type=float, nargs=3, metavar=("TRAIN", "VAL", "TEST"), help="split fractions (default 0.7 0.15 0.15)")
-    p.add_argument("--max-attempts", type=int, dest="max_attempts", help="runs per sequence before it counts as failed (default 3)")
+    p.add_argument("--splits", type=float, nargs=3, metavar=("TRAIN", "VAL", "TEST"), help=f"split fractions (default {' '.join(f'{v:g}' for v in d['splits'])})")
+    p.add_argument("--max-attempts", type=int, dest="max_attempts", help=f"runs per sequence before it counts as failed (default {d['max_attempts']})")
     p.add_argument("--name-prefix", dest="name_prefix", help="sequence names are PREFIX_00000, ... (default: the platform)")
     p.add_argument("--overwrite", action="store_true", help="replace a store generated with other parameters")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
