@@ -98,8 +98,10 @@ def test_report_tables_mark_best_and_rerender(tmp_path):
     agg = aggregate(results["rows"], "main")
     assert agg["X-IONet"]["sim-go2"]["ate"] == pytest.approx(1.5)
     md = render_markdown(results)
-    assert "| X-IONet | **1.50** | **0.50** | **1.50** | **0.50** |" in md
-    assert "| TLIO | 3.00 | 1.00 | 3.00 | 1.00 |" in md
+    # two sequences: X-IONet wins both, but two pairs cannot make a significant difference: no bold
+    assert "| X-IONet | 1.50 [1.00, 2.00] | 0.50 [0.50, 0.50] | 1.50 [1.00, 2.00] | 0.50 [0.50, 0.50] |" in md
+    assert "| TLIO | 3.00 [2.00, 4.00] | 1.00 [1.00, 1.00] | 3.00 [2.00, 4.00] | 1.00 [1.00, 1.00] |" in md
+    assert "**" not in md.split("## Main table")[1].split("###")[0] and "No bold" in md
     assert "90.00 %" in md and "a note" in md and "99.0 %" in md
     files = write_report(results, tmp_path)
     assert all(f.is_file() and f.stat().st_size > 0 for f in files)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..data.store import atomic_path, write_json_atomic
 from ..errors import BenchmarkError
+from . import stats
 
 RESULTS_JSON = "results.json"
 RESULTS_MD = "results.md"
@@ -82,33 +83,69 @@ def _fmt(v: float, best: bool = False) -> str:
     return f"**{s}**" if best else s
 
 
-def aggregate(rows: list[dict], group: str | None = None) -> dict[str, dict[str, dict[str, float]]]:
-    """method -> dataset -> {ate, rte, drift_pct, n, diverged} (means over sequences)."""
+def aggregate(rows: list[dict], group: str | None = None) -> dict[str, dict[str, dict]]:
+    """method -> dataset -> {ate, rte, drift_pct, n, diverged, ate_ci, rte_ci, per_sequence}.
+
+    ``ate``/``rte`` are means over the finite test sequences, ``*_ci`` their 95 % percentile
+    bootstrap interval over sequences (None with one sequence), ``per_sequence`` maps
+    ``{"ate"|"rte": {sequence: value}}`` for the paired tests."""
     table: dict[str, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
         if group is None or r.get("group") == group:
             table[r["method"]][r["dataset"]].append(r)
-    out: dict[str, dict[str, dict[str, float]]] = {}
+    out: dict[str, dict[str, dict]] = {}
     for method, per_ds in table.items():
         out[method] = {}
         for ds, rs in per_ds.items():
+            per_seq = {m: {r["sequence"]: r[m] for r in rs if _finite(r.get(m))} for m in METRICS}
             out[method][ds] = {
                 "ate": _mean(r["ate"] for r in rs), "rte": _mean(r["rte"] for r in rs),
                 "drift_pct": _mean(r.get("drift_pct") for r in rs), "n": len(rs),
                 "diverged": sum(bool(r.get("diverged")) for r in rs),
+                **{f"{m}_ci": stats.bootstrap_ci(per_seq[m].values()) for m in METRICS},
+                "per_sequence": per_seq,
             }
     return out
 
 
-def metric_table(agg: dict, methods: list[str], datasets: list[str]) -> list[str]:
-    """Markdown rows: one line per method, ATE / RTE per dataset, best (lowest) per column bold."""
-    header = "| method | " + " | ".join(f"{d} ATE | {d} RTE" for d in datasets) + " |"
-    sep = "|---|" + "---:|---:|" * len(datasets)
-    best = {}
-    for d in datasets:
-        for m in ("ate", "rte"):
-            vals = [agg[x][d][m] for x in methods if d in agg.get(x, {}) and math.isfinite(agg[x][d][m])]
-            best[(d, m)] = min(vals) if vals else None
+METRICS = ("ate", "rte")
+"""The metrics of the result tables (lower is better)."""
+
+
+def _finite(v) -> bool:
+    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def best_test(agg: dict, methods: list[str], dataset: str, metric: str) -> dict | None:
+    """The lowest-mean method of a column against the runner-up: a paired Wilcoxon signed-rank
+    test on the sequences both scored; ``significant`` when p < :data:`stats.ALPHA`."""
+    ranked = sorted((agg[x][dataset][metric], x) for x in methods
+                    if dataset in agg.get(x, {}) and math.isfinite(agg[x][dataset][metric]))
+    if len(ranked) < 2:
+        return None
+    (_, best), (_, second) = ranked[0], ranked[1]
+    cmp = stats.paired_comparison(agg[best][dataset]["per_sequence"][metric],
+                                  agg[second][dataset]["per_sequence"][metric])
+    return {"dataset": dataset, "metric": metric, "best": best, "runner_up": second, **cmp,
+            "significant": cmp["p"] is not None and cmp["p"] < stats.ALPHA}
+
+
+def _cell(cell: dict, metric: str, bold: bool) -> str:
+    s = _fmt(cell[metric], bold)
+    ci = cell.get(f"{metric}_ci")
+    return s if ci is None or s == "—" else f"{s} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
+def metric_table(agg: dict, methods: list[str], datasets: list[str], extra: dict | None = None) -> list[str]:
+    """Markdown rows: one line per method, ATE / RTE per dataset as mean [95 % interval]; the
+    lowest mean of a column is bold only where it beats the runner-up significantly (paired
+    Wilcoxon, p < 0.05), and a line under the table says which columns have no significant best.
+    ``extra`` = ``{"columns": [...], "cells": {method: [...]}}`` appends columns (model size, cost)."""
+    extra = extra or {"columns": [], "cells": {}}
+    header = ("| method | " + " | ".join(f"{d} ATE | {d} RTE" for d in datasets)
+              + "".join(f" | {c}" for c in extra["columns"]) + " |")
+    sep = "|---|" + "---:|---:|" * len(datasets) + "---:|" * len(extra["columns"])
+    tests = {(d, m): best_test(agg, methods, d, m) for d in datasets for m in METRICS}
     lines = [header, sep]
     for x in methods:
         cells = []
@@ -117,9 +154,137 @@ def metric_table(agg: dict, methods: list[str], datasets: list[str]) -> list[str
             if cell is None:
                 cells += ["—", "—"]
                 continue
-            cells += [_fmt(cell["ate"], cell["ate"] == best[(d, "ate")]), _fmt(cell["rte"], cell["rte"] == best[(d, "rte")])]
+            for m in METRICS:
+                t = tests[(d, m)]
+                cells.append(_cell(cell, m, t is not None and t["significant"] and t["best"] == x))
+        cells += extra["cells"].get(x, ["—"] * len(extra["columns"]))
         lines.append(f"| {x} | " + " | ".join(cells) + " |")
+    unsure = [t for t in tests.values() if t is not None and not t["significant"]]
+    if unsure:
+        lines += ["", "No bold (best not significantly better than the runner-up, paired Wilcoxon p >= 0.05 or "
+                  "untestable): " + "; ".join(f"{t['dataset']} {t['metric'].upper()} ({t['best']} vs {t['runner_up']}, "
+                                             f"{_p(t)})" for t in unsure) + "."]
+    if any(c.get(f"{m}_ci") is None and math.isfinite(c[m]) for per in agg.values() for c in per.values()
+           for m in METRICS):
+        lines += ["", "Cells without an interval rest on one sequence: no interval can be given."]
     return lines
+
+
+def _p(cmp: dict) -> str:
+    if cmp["p"] is None:
+        return "no shared sequence"
+    s = f"p = {cmp['p']:.3g}, {cmp['pairs']} pairs"
+    return s + " (too few for the test to have power)" if cmp["low_power"] else s
+
+
+def paired_table(agg: dict, reference: str, datasets: list[str]) -> tuple[list[str], list[dict]]:
+    """``reference`` against every other method, per dataset and metric: wins/losses on shared
+    sequences and the two-sided Wilcoxon signed-rank p-value. Returns markdown lines and records."""
+    records = []
+    for other, per in agg.items():
+        if other == reference:
+            continue
+        for d in datasets:
+            if d not in agg[reference] or d not in per:
+                continue
+            for m in METRICS:
+                cmp = stats.paired_comparison(agg[reference][d]["per_sequence"][m], per[d]["per_sequence"][m])
+                records.append({"method": reference, "other": other, "dataset": d, "metric": m, **cmp})
+    if not records:
+        return [], records
+    lines = [(f"| {reference} vs | dataset | metric | pairs | wins / losses / ties | mean difference (m) | "
+              "Wilcoxon p (two-sided) |"), "|---|---|---|---:|---:|---:|---:|"]
+    for r in records:
+        p = "—" if r["p"] is None else f"{r['p']:.3g}" + (" (low power)" if r["low_power"] else "")
+        lines.append(f"| {r['other']} | {r['dataset']} | {r['metric'].upper()} | {r['pairs']} | "
+                     f"{r['wins']} / {r['losses']} / {r['ties']} | {_fmt(r['mean_diff'])} | {p} |")
+    if any(r["low_power"] for r in records):
+        lines += ["", (f"With fewer than {stats.MIN_PAIRS_FOR_POWER} pairs the signed-rank test has little power "
+                       "(with 5 pairs the smallest two-sided p is 0.0625); the exact p is printed.")]
+    return lines, records
+
+
+def statistics(rows: list[dict]) -> dict:
+    """What ``results.json`` carries beside the rows: the main table's intervals, the paired
+    comparisons of X-IONet against every other method and the best-vs-runner-up tests."""
+    main = aggregate(rows, "main")
+    datasets = list(dict.fromkeys(r["dataset"] for r in rows if r.get("group") == "main"))
+    cells = {x: {d: {k: c[k] for k in ("n", "ate", "ate_ci", "rte", "rte_ci")} for d, c in per.items()}
+             for x, per in main.items()}
+    _, paired = paired_table(main, "X-IONet", datasets) if "X-IONet" in main else ([], [])
+    best = [t for d in datasets for m in METRICS if (t := best_test(main, list(main), d, m)) is not None]
+    return {"interval": {"kind": "percentile bootstrap over test sequences", "confidence": stats.CONFIDENCE,
+                         "resamples": stats.BOOTSTRAP_RESAMPLES, "seed": stats.BOOTSTRAP_SEED},
+            "test": "two-sided Wilcoxon signed-rank on per-sequence paired differences (scipy.stats.wilcoxon)",
+            "alpha": stats.ALPHA, "main": cells, "paired": paired, "best": best}
+
+
+def method_models(results: dict, method: str) -> list[str]:
+    """The trained models (labels of ``results["models"]``) a main-table method runs."""
+    mapping = results.get("method_models") or {}
+    if method in mapping:
+        return list(mapping[method])
+    return [method] if method in results.get("models", {}) else []
+
+
+def model_columns(results: dict, methods: list[str]) -> dict:
+    """Parameters, FLOPs per window, training time and optimiser steps of each method's models.
+
+    A routed method (X-IONet) counts the parameters of its classifier and all experts, the FLOPs
+    of the classifier plus the costliest expert (one expert runs per window), the sum of their
+    training times, and lists each model's steps."""
+    models = results.get("models", {})
+    cells = {}
+    for x in methods:
+        ms = [models[label] for label in method_models(results, x) if label in models]
+        if not ms:
+            continue
+        params = [m.get("parameters") for m in ms]
+        flops = [m.get("flops_per_window") for m in ms]
+        clf = [m.get("flops_per_window") for label, m in zip(method_models(results, x), ms) if label == "classifier"]
+        experts = [f for label, f in zip(method_models(results, x), flops) if label != "classifier"]
+        per_window = (sum(clf) + max(experts)) if None not in flops and experts else None
+        steps = [_steps(m) for m in ms]
+        cells[x] = [
+            "—" if None in params else f"{sum(params):,}",
+            "—" if per_window is None else f"{per_window / 1e6:.2f}",
+            f"{sum(m.get('seconds', 0.0) for m in ms):.0f}",
+            "—" if None in steps else " / ".join(str(k) for k in steps),
+        ]
+    return {"columns": ["parameters", "MFLOPs / window", "training (s)", "steps"], "cells": cells}
+
+
+def _steps(model: dict) -> int | None:
+    hist = [h for h in (model.get("history") or []) if isinstance(h, dict)]
+    if not hist or any("steps" not in h for h in hist):
+        return None
+    return int(sum(h["steps"] for h in hist))
+
+
+def budget_lines(results: dict) -> list[str]:
+    """How the training budgets compare: the suite fixes steps (epochs x windows per epoch /
+    batch), not wall clock; says whether every model took the same number of steps."""
+    t = (results.get("suite") or {}).get("training") or {}
+    if not t:
+        return []
+    cap = t.get("max_windows_per_epoch") or 0
+    windows = f"min(its training windows, {cap})" if cap else "all its training windows"
+    text = (f"Budgets are matched in optimiser steps, not wall clock: every model trains {t.get('epochs')} epochs of "
+            f"{windows} windows in batches of {t.get('batch_size')}")
+    steps = {label: _steps(m) for label, m in results.get("models", {}).items()}
+    known = {k: v for k, v in steps.items() if v is not None}
+    if known and len(set(known.values())) == 1:
+        text += f"; every model took {next(iter(known.values()))} steps."
+    elif known:
+        text += ("; a model whose data has fewer windows than the cap takes fewer steps: "
+                 + ", ".join(f"{k} {v}" for k, v in known.items()) + ".")
+    else:
+        text += "."
+    lines = [text, "Training time is wall clock on the machine above (it is reported, not matched)."]
+    if "method_models" in results:
+        lines.append("X-IONet's columns count its classifier and every expert (FLOPs: classifier + one expert; "
+                     "steps: per model).")
+    return lines + [""]
 
 
 def render_markdown(results: dict) -> str:
@@ -137,9 +302,14 @@ def render_markdown(results: dict) -> str:
     ]
     main = aggregate(rows, "main")
     if main:
-        lines += ["## Main table (ATE / RTE, metres, mean over test sequences)", ""]
-        lines += metric_table(main, list(main), datasets)
+        lines += ["## Main table (ATE / RTE, metres: mean over test sequences [95 % bootstrap interval])", ""]
+        lines += metric_table(main, list(main), datasets, model_columns(results, list(main)))
         lines += [""]
+        lines += budget_lines(results)
+        if "X-IONet" in main:
+            paired, _ = paired_table(main, "X-IONet", datasets)
+            if paired:
+                lines += ["### Paired per-sequence comparisons (wins: X-IONet lower)", ""] + paired + [""]
         counts = {d: max(c["n"] for m in main.values() for dd, c in m.items() if dd == d) for d in datasets}
         lines += ["Sequences per dataset: " + ", ".join(f"{d} {n}" for d, n in counts.items()), ""]
         diverged = [(m, d, c["diverged"]) for m, per in main.items() for d, c in per.items() if c["diverged"]]
@@ -313,6 +483,7 @@ def render_plots(results: dict, out: Path) -> list[Path]:
 
 def write_report(results: dict, out: str | Path) -> list[Path]:
     out = Path(out)
+    results["statistics"] = statistics(results["rows"])
     write_json_atomic(out / RESULTS_JSON, results)
     with atomic_path(out / RESULTS_MD) as tmp:
         tmp.write_text(render_markdown(results))
