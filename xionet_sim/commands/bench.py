@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+THREADS_HELP = ("torch intra-op threads for the whole run (default: the suite's 'threads', else 2); pinned "
+                "because the thread count changes floating-point sums and so the numbers")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="run a benchmark suite (quick, full, paper or a TOML file)",
@@ -14,12 +17,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("suite", help="suite name in benchmarks/suites (quick, full, paper) or a path to a .toml file")
     p.add_argument("--out", default=None, help="output directory (default runs/<suite>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    p.add_argument("--seeds", type=int, default=1,
+                   help="train every model with N training seeds (suite seed, +1, ...) and report the spread "
+                        "across seeds (default 1)")
     p.set_defaults(func=_bench)
 
     d = sub.add_parser("demo", help="the quick suite: the README's main job",
                        description="Same as 'xionet-sim bench quick': runs from nothing on 2 CPU cores.")
     d.add_argument("--out", default="runs/demo", help="output directory (default runs/demo)")
     d.add_argument("--no-progress", action="store_true", help="no progress bars")
+    d.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     d.set_defaults(func=_demo)
 
     r = sub.add_parser("report", help="re-render results.md and plots from a results directory",
@@ -28,14 +36,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=_report)
 
 
-def _run(suite_name: str, out: str | None, progress: bool) -> int:
+def _run(suite_name: str, out: str | None, progress: bool, threads: int | None = None, seeds: int = 1) -> int:
     from ..eval.benchmark import run_suite
     from ..eval.report import RESULTS_MD
     from ..eval.suite import load_suite
 
     suite = load_suite(suite_name)
     out_dir = Path(out or f"runs/{suite.name}")
-    run_suite(suite, out_dir, progress=progress)
+    run_suite(suite, out_dir, progress=progress, threads=threads, seeds=seeds)
     text = (out_dir / RESULTS_MD).read_text()
     print()
     print(text)
@@ -44,11 +52,11 @@ def _run(suite_name: str, out: str | None, progress: bool) -> int:
 
 
 def _bench(args) -> int:
-    return _run(args.suite, args.out, not args.no_progress)
+    return _run(args.suite, args.out, not args.no_progress, args.threads, args.seeds)
 
 
 def _demo(args) -> int:
-    return _run("quick", args.out, not args.no_progress)
+    return _run("quick", args.out, not args.no_progress, args.threads)
 
 
 def _report(args) -> int:

@@ -12,8 +12,10 @@ import dataclasses
 import json
 import os
 import platform as _platform
+import re
 import subprocess
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -331,14 +333,138 @@ def git_revision() -> str:
 
 
 def machine() -> dict:
+    """What a run cannot pin but its numbers depend on: library versions, CPU, threads, BLAS."""
+    import mujoco
+    import scipy
+
+    info = torch.__config__.parallel_info().splitlines()
     return {"platform": _platform.platform(), "processor": _platform.processor() or _platform.machine(),
-            "cpus": os.cpu_count(), "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-            "python": _platform.python_version()}
+            "cpu_model": _cpu_model(), "cpus": os.cpu_count(), "torch": torch.__version__,
+            "torch_threads": torch.get_num_threads(), "torch_interop_threads": torch.get_num_interop_threads(),
+            "python": _platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+            "mujoco": mujoco.__version__,
+            "torch_blas": _config_value(torch.__config__.show(), "BLAS_INFO"),
+            "torch_math_libraries": [line.strip() for line in info if "Math Kernel" in line or "MKL-DNN" in line],
+            "torch_parallel_backend": next((line.split(":", 1)[1].strip() for line in info
+                                            if line.startswith("ATen parallel backend")), None),
+            "numpy_blas": _numpy_blas(), "blas_threadpools": _threadpools(),
+            "deterministic_algorithms": torch.are_deterministic_algorithms_enabled(),
+            "float32_matmul_precision": torch.get_float32_matmul_precision(),
+            "env": {k: os.environ[k] for k in THREAD_ENV if k in os.environ}}
+
+
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_CBWR", "CUBLAS_WORKSPACE_CONFIG")
+"""Environment variables that change numerics or threading, recorded when set."""
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return _platform.processor() or _platform.machine()
+
+
+def _config_value(text: str, key: str) -> str | None:
+    """``KEY=value`` from torch's build summary (``torch.__config__.show()``)."""
+    m = re.search(rf"\b{re.escape(key)}=([^,\s]+)", text)
+    return m.group(1) if m else None
+
+
+def _numpy_blas() -> dict | None:
+    try:
+        deps = np.show_config(mode="dicts")["Build Dependencies"]
+    except (TypeError, KeyError, AttributeError):  # numpy < 1.25 prints instead
+        return None
+    return {k: {f: deps[k].get(f) for f in ("name", "version", "openblas configuration") if f in deps[k]}
+            for k in ("blas", "lapack") if k in deps}
+
+
+def _threadpools() -> list | None:
+    """The BLAS/OpenMP thread pools loaded in this process (threadpoolctl, when installed)."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return None
+    return [{k: p.get(k) for k in ("internal_api", "version", "num_threads", "threading_layer")}
+            for p in threadpool_info()]
+
+
+DEFAULT_THREADS = 2
+"""torch intra-op threads of a suite run when neither the suite nor the CLI sets them (the
+quick suite's 2-core target; a thread count changes summation order, so it is pinned)."""
+
+
+@contextmanager
+def pinned_runtime(threads: int = DEFAULT_THREADS):
+    """Pin what a run's numbers depend on and can be pinned in-process, restoring it after:
+    torch intra-op threads, deterministic algorithms (``warn_only``: a kernel without a
+    deterministic version warns instead of failing), float32 matmul precision "highest" (no
+    TF32). Data order is seeded by the trainer; BLAS builds and CPU models cannot be pinned and
+    are recorded by :func:`machine`."""
+    if threads < 1:
+        raise BenchmarkError(f"threads must be >= 1, got {threads}")
+    prev = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled(),
+            torch.is_deterministic_algorithms_warn_only_enabled(), torch.get_float32_matmul_precision())
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    torch.set_float32_matmul_precision("highest")
+    try:
+        yield
+    finally:
+        torch.set_num_threads(prev[0])
+        torch.use_deterministic_algorithms(prev[1], warn_only=prev[2])
+        torch.set_float32_matmul_precision(prev[3])
 
 
 # -------------------------------------------------------------------- the suite
-def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -> dict:
-    """Run every experiment the suite enables; returns the results dict (also written to disk)."""
+def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True, threads: int | None = None,
+              seeds: int = 1) -> dict:
+    """Run every experiment the suite enables; returns the results dict (also written to disk).
+
+    ``threads`` (else the suite's ``threads``, else :data:`DEFAULT_THREADS`) pins torch's
+    intra-op threads for the run; see :func:`pinned_runtime` for what else is pinned.
+    ``seeds`` > 1 trains and scores every model with the training seeds ``suite.seed + k``,
+    k < seeds (the data stay the same and are made once); the rows carry ``train_seed`` and the
+    report gives the spread across seeds (:func:`combine_seeds`)."""
+    if seeds < 1:
+        raise BenchmarkError(f"suite {suite.name}: seeds must be >= 1, got {seeds}")
+    n_threads = threads or suite.threads or DEFAULT_THREADS
+    with pinned_runtime(n_threads):
+        if seeds == 1:
+            return _run_suite(suite, out, log, progress)
+        from .report import write_report
+
+        runs = []
+        for k in range(seeds):
+            log(f"[seeds] training seed {suite.seed + k} ({k + 1}/{seeds})")
+            runs.append(_run_suite(dataclasses.replace(suite, seed=suite.seed + k), out, log, progress, write=False))
+        results = combine_seeds(runs)
+        write_report(results, Path(out))
+        return results
+
+
+def combine_seeds(runs: list[dict]) -> dict:
+    """One results dict from runs that differ only in the training seed: every row tagged with
+    its ``train_seed``; models of the first seed keep their labels, the others' are suffixed
+    ``@seed N``; timings summed; the suite and seed of the first run, ``train_seeds`` listed."""
+    first = runs[0]
+    rows, models, notes = [], {}, []
+    for run in runs:
+        seed = run["seed"]
+        rows += [{**r, "train_seed": seed} for r in run["rows"]]
+        suffix = "" if run is first else f" @seed {seed}"
+        models.update({label + suffix: m for label, m in run["models"].items()})
+        notes += [n for n in run["notes"] if n not in notes]
+    timings = {k: sum(r["timings"].get(k, 0.0) for r in runs) for k in first["timings"]}
+    return {**first, "rows": rows, "models": models, "notes": notes, "timings": timings,
+            "train_seeds": [r["seed"] for r in runs]}
+
+
+def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool = True) -> dict:
+    from ..models.flops import count_parameters, flops_per_window
     from .report import write_report
 
     t_start = time.perf_counter()
@@ -532,14 +658,18 @@ def run_suite(suite: Suite, out: str | Path, log=print, progress: bool = True) -
         "notes": h.notes,
         "platforms": platforms,
         "models": {label: {"seconds": m.seconds, "checkpoint": str(m.checkpoint.relative_to(h.out)),
-                           "fixed_covariance": m.fixed_cov is not None, "history": m.history}
+                           "fixed_covariance": m.fixed_cov is not None, "history": m.history,
+                           "parameters": count_parameters(m.model), "flops_per_window": flops_per_window(m.model)}
                    for label, m in h.models.items()},
+        "method_models": {"X-IONet": ([classifier.label] if classifier else []) + [experts[p].label for p in platforms],
+                          **{title: [tm.label] for title, tm in baselines.items()}},
         "rows": rows,
         "classification": decisions,
         "coverage": coverage_rows,
         "metric_definitions": METRIC_DEFINITIONS,
     }
-    write_report(results, h.out)
+    if write:
+        write_report(results, h.out)
     return results
 
 

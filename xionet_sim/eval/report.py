@@ -51,7 +51,7 @@ def ladder(rows: list[dict]) -> dict[str, list[dict]]:
                 continue
             ates = [r["ate"] for r in rs if r["ate"] is not None and math.isfinite(r["ate"])]
             rungs.append({"rung": k, "method": method, "ate": _mean(ates), "rte": _mean(r["rte"] for r in rs),
-                          "n": len(rs), "failed": sum(bool(r.get("diverged")) for r in rs),
+                          "n": len({r["sequence"] for r in rs}), "failed": sum(bool(r.get("diverged")) for r in rs),
                           "ate_min": min(ates) if ates else float("nan"), "ate_max": max(ates) if ates else float("nan")})
         if rungs:
             out[ds] = rungs
@@ -97,15 +97,59 @@ def aggregate(rows: list[dict], group: str | None = None) -> dict[str, dict[str,
     for method, per_ds in table.items():
         out[method] = {}
         for ds, rs in per_ds.items():
-            per_seq = {m: {r["sequence"]: r[m] for r in rs if _finite(r.get(m))} for m in METRICS}
+            per_seq = {m: _per_sequence(rs, m) for m in METRICS}
             out[method][ds] = {
-                "ate": _mean(r["ate"] for r in rs), "rte": _mean(r["rte"] for r in rs),
-                "drift_pct": _mean(r.get("drift_pct") for r in rs), "n": len(rs),
+                "ate": _mean(per_seq["ate"].values()), "rte": _mean(per_seq["rte"].values()),
+                "drift_pct": _mean(r.get("drift_pct") for r in rs), "n": len({r["sequence"] for r in rs}),
                 "diverged": sum(bool(r.get("diverged")) for r in rs),
                 **{f"{m}_ci": stats.bootstrap_ci(per_seq[m].values()) for m in METRICS},
                 "per_sequence": per_seq,
             }
     return out
+
+
+def _per_sequence(rows: list[dict], metric: str) -> dict[str, float]:
+    """sequence -> its finite value of ``metric``; with several training seeds, the mean over them."""
+    vals: dict[str, list[float]] = defaultdict(list)
+    for r in rows:
+        if _finite(r.get(metric)):
+            vals[r["sequence"]].append(float(r[metric]))
+    return {k: float(np.mean(v)) for k, v in vals.items()}
+
+
+def seed_spread(rows: list[dict], group: str = "main") -> dict[str, dict[str, dict]]:
+    """method -> dataset -> {seeds, ate_mean, ate_std, rte_mean, rte_std} across training seeds:
+    each seed's mean over sequences, then their mean and sample standard deviation (ddof 1).
+    Empty unless the rows carry more than one ``train_seed``."""
+    if len({r.get("train_seed") for r in rows}) < 2:
+        return {}
+    per: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in rows:
+        if r.get("group") == group:
+            per[r["method"]][r["dataset"]][r.get("train_seed")].append(r)
+    out: dict = {}
+    for method, per_ds in per.items():
+        out[method] = {}
+        for ds, by_seed in per_ds.items():
+            cell = {"seeds": sorted(by_seed, key=str)}
+            for m in METRICS:
+                means = finite_list(_mean(r[m] for r in rs) for rs in by_seed.values())
+                cell[f"{m}_mean"] = float(np.mean(means)) if means else float("nan")
+                cell[f"{m}_std"] = float(np.std(means, ddof=1)) if len(means) > 1 else float("nan")
+            out[method][ds] = cell
+    return out
+
+
+def finite_list(values) -> list[float]:
+    return [float(v) for v in values if _finite(v)]
+
+
+def first_seed_rows(results: dict) -> list[dict]:
+    """The rows of the first training seed (all rows when the run had one seed)."""
+    seeds = results.get("train_seeds")
+    if not seeds:
+        return results["rows"]
+    return [r for r in results["rows"] if r.get("train_seed", seeds[0]) == seeds[0]]
 
 
 METRICS = ("ate", "rte")
@@ -173,7 +217,7 @@ def metric_table(agg: dict, methods: list[str], datasets: list[str], extra: dict
 def _p(cmp: dict) -> str:
     if cmp["p"] is None:
         return "no shared sequence"
-    s = f"p = {cmp['p']:.3g}, {cmp['pairs']} pairs"
+    s = f"p = {cmp['p']:.3g}, {cmp['pairs']} pair{'s' if cmp['pairs'] != 1 else ''}"
     return s + " (too few for the test to have power)" if cmp["low_power"] else s
 
 
@@ -213,7 +257,7 @@ def statistics(rows: list[dict]) -> dict:
              for x, per in main.items()}
     _, paired = paired_table(main, "X-IONet", datasets) if "X-IONet" in main else ([], [])
     best = [t for d in datasets for m in METRICS if (t := best_test(main, list(main), d, m)) is not None]
-    return {"interval": {"kind": "percentile bootstrap over test sequences", "confidence": stats.CONFIDENCE,
+    return {"seeds": seed_spread(rows),"interval": {"kind": "percentile bootstrap over test sequences", "confidence": stats.CONFIDENCE,
                          "resamples": stats.BOOTSTRAP_RESAMPLES, "seed": stats.BOOTSTRAP_SEED},
             "test": "two-sided Wilcoxon signed-rank on per-sequence paired differences (scipy.stats.wilcoxon)",
             "alpha": stats.ALPHA, "main": cells, "paired": paired, "best": best}
@@ -287,6 +331,17 @@ def budget_lines(results: dict) -> list[str]:
     return lines + [""]
 
 
+def _pinning_lines(m: dict) -> list[str]:
+    """The machine facts a reader needs to compare runs (absent in results from older versions)."""
+    if "cpu_model" not in m:
+        return []
+    blas = (m.get("numpy_blas") or {}).get("blas") or {}
+    return [(f"- CPU {m.get('cpu_model')}; numpy {m.get('numpy')} (BLAS {blas.get('name')} {blas.get('version')}), "
+             f"torch BLAS {m.get('torch_blas')}, scipy {m.get('scipy')}, mujoco {m.get('mujoco')}; deterministic "
+             f"algorithms {m.get('deterministic_algorithms')}, float32 matmul precision "
+             f"{m.get('float32_matmul_precision')}")]
+
+
 def render_markdown(results: dict) -> str:
     rows = results["rows"]
     suite = results["suite"]
@@ -297,6 +352,7 @@ def render_markdown(results: dict) -> str:
         f"- git revision `{results.get('git_revision')}`, xionet-sim {results.get('version')}, seed {results.get('seed')}",
         (f"- machine: {results['machine'].get('platform')}, {results['machine'].get('cpus')} CPUs, torch "
          f"{results['machine'].get('torch')} ({results['machine'].get('torch_threads')} threads)"),
+        *_pinning_lines(results["machine"]),
         "- time: " + ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in t.items()),
         "",
     ]
@@ -306,6 +362,22 @@ def render_markdown(results: dict) -> str:
         lines += metric_table(main, list(main), datasets, model_columns(results, list(main)))
         lines += [""]
         lines += budget_lines(results)
+        spread = seed_spread(rows)
+        if spread:
+            seeds = results.get("train_seeds") or sorted({r.get("train_seed") for r in rows}, key=str)
+            lines += [(f"### Spread across training seeds {', '.join(str(x) for x in seeds)} "
+                       "(mean +- std over seeds of each seed's mean over sequences)"), "",
+                      "| method | " + " | ".join(f"{d} ATE | {d} RTE" for d in datasets) + " |",
+                      "|---|" + "---:|---:|" * len(datasets)]
+            for x, per in spread.items():
+                cells = []
+                for d in datasets:
+                    c = per.get(d)
+                    cells += (["—", "—"] if c is None else
+                              [f"{_fmt(c[m + '_mean'])} +- {_fmt(c[m + '_std'])}" for m in METRICS])
+                lines.append(f"| {x} | " + " | ".join(cells) + " |")
+            lines += ["", ("The main table's cells average each sequence over the seeds first; the EKF counts, "
+                           "plots, classification and coverage are of the first seed."), ""]
         if "X-IONet" in main:
             paired, _ = paired_table(main, "X-IONet", datasets)
             if paired:
@@ -338,7 +410,7 @@ def render_markdown(results: dict) -> str:
                 cause = "the filter on its own IMU (filter and sensor errors together)" if first else LADDER_CAUSE[w[0]["rung"]]
                 lines.append(f"- {ds}: the largest step is rung {w[0]['method']!r} (+{w[1]:.2f} m ATE): {cause}.")
         lines += [""]
-    ekf_rows = [r for r in rows if isinstance(r.get("ekf"), dict)]
+    ekf_rows = [r for r in first_seed_rows(results) if isinstance(r.get("ekf"), dict)]
     if ekf_rows:
         lines += ["## EKF update counts (summed over test sequences)", "",
                   "| method | dataset | accepted | gated | invalid | forced | ungated | recoveries | diverged |",
@@ -412,7 +484,7 @@ def render_plots(results: dict, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in results["rows"] if r.get("group") == "main"]
+    rows = [r for r in first_seed_rows(results) if r.get("group") == "main"]
     written: list[Path] = []
     if not rows:
         return written

@@ -163,6 +163,9 @@ class Suite:
         ekf: overrides of :class:`~xionet_sim.filter.ekf.EkfConfig` fields.
         experiments: which experiments run.
         rte_window_s: RTE window (the paper: 60 s).
+        threads: torch intra-op threads for the whole run (0: the CLI's ``--threads``, else
+            ``benchmark.DEFAULT_THREADS`` = 2). Pinned because the thread count changes the
+            order of floating-point sums and so the trained weights.
     """
 
     name: str
@@ -177,6 +180,7 @@ class Suite:
     ekf: dict = field(default_factory=dict)
     experiments: Experiments = field(default_factory=Experiments)
     rte_window_s: float = 60.0
+    threads: int = 0
 
     def __post_init__(self):
         self.validate()
@@ -194,6 +198,8 @@ class Suite:
             raise BenchmarkError(f"{where}: no [[sim]] dataset: the classifier and the experts train on simulated data")
         if self.expert is None:
             raise BenchmarkError(f"{where}: table [expert] missing: name the expert model, e.g. [expert] model = \"xionet\"")
+        if not (isinstance(self.threads, int) and self.threads >= 0):
+            raise BenchmarkError(f"{where}: field 'threads' must be an integer >= 0, got {self.threads!r}")
         if not (self.rte_window_s > 0):
             raise BenchmarkError(f"{where}: field 'rte_window_s' must be > 0, got {self.rte_window_s!r}")
         _check_model(where, "[expert]", self.expert)

@@ -259,13 +259,14 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, progre
     device = _resolve_device(config.device)
     dist_info, device = _setup_distributed(device)
     prev_det = torch.are_deterministic_algorithms_enabled()
+    prev_warn = torch.is_deterministic_algorithms_warn_only_enabled()
     if config.deterministic:
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
         torch.use_deterministic_algorithms(True, warn_only=True)
     try:
         return _train(config, out_dir, resume, progress, datasets, device, dist_info)
     finally:
-        torch.use_deterministic_algorithms(prev_det)
+        torch.use_deterministic_algorithms(prev_det, warn_only=prev_warn)
         if dist_info.initialised_here:
             dist.destroy_process_group()
 
@@ -351,7 +352,8 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
             train_ds.set_epoch(epoch)
         train_loss = _train_epoch(model, _loader(train_ds, sampler, config, epoch), objective, optimizer, config,
                                   epoch, device, progress and dist_info.main, dist_info)
-        row: dict[str, Any] = {"epoch": epoch, "train_loss": train_loss, "lr": optimizer.param_groups[0]["lr"]}
+        row: dict[str, Any] = {"epoch": epoch, "train_loss": train_loss, "lr": optimizer.param_groups[0]["lr"],
+                               "steps": math.ceil(len(sampler) / config.batch_size)}  # optimiser steps this epoch
         if val_ds is not None:
             row.update(evaluate(model, _loader(val_ds, val_sampler, config, epoch), objective, epoch, device))
             monitored = row["val_loss"]
