@@ -18,7 +18,7 @@ from xionet_sim.sim.pedestrian import PedestrianOptions, plan_scenario, simulate
 from xionet_sim.sim.phone_kinematics import blend, continuous_log
 from xionet_sim.sim.walker import MAX_TURN_RADPS, WalkerParams
 
-STEADY = {"speed_drift": 0.0, "weave_radps": 0.0}
+STEADY = {"speed_drift": 0.0, "weave_radps": 0.0, "stride_cv": 0.0, "sway_cv": 0.0}
 
 
 def _motion(placement, duration=20.0, scenario="straight", seed=0, rate=400.0, changes=0, walker=None, **kw):

@@ -34,6 +34,11 @@ OUTPUT_RATE_HZ = 200.0
 SCENARIOS = ("mixed", "room", "straight")
 ROOM_PAUSE_PROBABILITY = 0.05
 """In the "room" scenario, chance of a 1-4 s pause after each turn (the Tyrex walkers pause)."""
+LOOK_AROUND_ACTIONS = {"turn_in_place": 0.45, "stand": 0.3, "slow_steps": 0.25}
+"""What a person using augmented reality does next (a placement with ``look_around``): stand and
+turn toward something (20-120 deg at 0.3-1.2 rad/s), stand still looking (1-5 s), or take a few
+slow steps (0.25-0.6 m/s for 1-3 s). Standing dominates, so the median speed stays far below a
+walk's (the Tyrex AR recording: mostly standing and turning)."""
 
 
 @dataclass(frozen=True)
@@ -59,7 +64,8 @@ class PedestrianOptions:
 
     Attributes:
         scenario: "mixed" (stand, start, stop, slow/brisk walking, turns of every sharpness, runs),
-            "room" (Tyrex-like loops in a small room: walking with frequent turns) or
+            "room" (Tyrex-like loops in a small room: walking with frequent turns; with a
+            ``look_around`` placement (AR) mostly standing and turning, see LOOK_AROUND_ACTIONS) or
             "straight" (constant speed on a line; ``speed`` sets it, default the preferred speed).
         placement: a placement name, a list to choose from, or None for any.
         placement_changes: number of placement changes in the sequence (-1: random 0-2 when
@@ -122,6 +128,20 @@ def plan_scenario(opt: PedestrianOptions, params: WalkerParams, duration: float,
         segs.append(Segment(t, Command(opt.speed if opt.speed is not None else v0, 0.0, running_family)))
         if lead_out > 0:
             segs.append(Segment(duration - lead_out, Command(0.0, 0.0)))
+    elif opt.scenario == "room" and plc.get(first).look_around:
+        names, probs = list(LOOK_AROUND_ACTIONS), list(LOOK_AROUND_ACTIONS.values())
+        while t < duration - max(lead_out, 1.0):
+            kind = names[int(rng.choice(len(names), p=probs))]
+            if kind == "turn_in_place":
+                rate = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 1.2)
+                cmd, dur = Command(0.0, rate), np.deg2rad(rng.uniform(20.0, 120.0)) / abs(rate)
+            elif kind == "stand":
+                cmd, dur = Command(0.0, 0.0), rng.uniform(1.0, 5.0)
+            else:
+                cmd, dur = Command(rng.uniform(0.25, 0.6), rng.normal(0.0, 0.2)), rng.uniform(1.0, 3.0)
+            segs.append(Segment(t, cmd))
+            t += float(dur)
+        segs.append(Segment(max(t, duration - lead_out), Command(0.0, 0.0)))
     elif opt.scenario == "room":
         v = params.run_speed_mps * rng.uniform(0.55, 0.7) if running_family else v0 * rng.uniform(0.8, 1.0)
         direction = rng.choice([-1.0, 1.0])
@@ -135,7 +155,7 @@ def plan_scenario(opt: PedestrianOptions, params: WalkerParams, duration: float,
             angle = rng.uniform(np.pi / 2, np.pi)
             segs.append(Segment(t, Command(v * rng.uniform(0.75, 0.95), rate, running_family)))
             t += angle / abs(rate)
-            if rng.random() < ROOM_PAUSE_PROBABILITY:
+            if not running_family and rng.random() < ROOM_PAUSE_PROBABILITY:  # a runner keeps running
                 segs.append(Segment(t, Command(0.0, 0.0)))
                 t += rng.uniform(1.0, 4.0)
         segs.append(Segment(max(t, duration - lead_out), Command(0.0, 0.0)))

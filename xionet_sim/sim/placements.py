@@ -12,6 +12,7 @@ Phone axes follow Android/iOS: x to the right of the screen, y to its top, z out
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +36,10 @@ class ArmPose:
 
 NATURAL_ARM = ArmPose()
 RUNNING_ARM = ArmPose(shoulder_flex=-0.1, shoulder_abd=0.1, elbow=1.5, swing=1.0, elbow_swing=1.0)
+RUNNING_PHONE_ARM = dataclasses.replace(RUNNING_ARM, swing=0.6, elbow_swing=0.6)
+"""The arm that holds a phone while running pumps less than the free arm (an assumption: the
+runner keeps the phone steady; with the free arm's full swing the hand's |accel| would peak at
+the stride frequency, whereas a held phone's peaks at the step frequency, DESIGN.md)."""
 
 
 def _axes(x, y, z) -> np.ndarray:
@@ -63,7 +68,9 @@ class Placement:
         wobble_rot_rad, wobble_pos_m: RMS of the band-limited phone-to-slot wobble.
         wobble_hz: corner frequency of that wobble.
         gait_rock_rad: amplitude of a phone rocking with the stride (a phone in a pocket tips as the
-            fabric moves with the leg; a held phone nods with the arm), about the slot's y then x axes.
+            fabric moves with the leg; a held phone nods with the arm), about the slot's y then x axes
+            (the x term at step frequency: a running fist nods about the compliant wrist at each
+            foot strike).
         ring_gain: share of the legs' heel-strike ringing (``WalkerParams.heel_strike_mps2``) that
             shakes the phone along its slot's z axis: a phone in a trouser pocket rings with the
             thigh's soft tissue, a hand or a backpack strap filters it out.
@@ -71,6 +78,8 @@ class Placement:
         running: this placement implies a running gait.
         cadence_factor: people walk slower while looking at a phone (Schabrun et al. 2014: texting
             reduces speed and cadence).
+        look_around: the person mostly stands and turns, with a few slow steps, as in augmented-
+            reality use (the Tyrex protocol: AR is "held up, mostly standing and turning").
     """
 
     name: str
@@ -86,6 +95,7 @@ class Placement:
     running: bool = False
     cadence_factor: float = 1.0
     speed_factor: float = 1.0
+    look_around: bool = False
     extra: dict = field(default_factory=dict)
 
 
@@ -93,6 +103,10 @@ _TEXTING_R = _tilt_about_x(_axes(-LEFT, FWD, UP), np.deg2rad(40.0))
 _AR_R = _tilt_about_x(_axes(-LEFT, FWD, UP), np.deg2rad(80.0))
 _PHONING_R = _axes(-FWD, UP, LEFT)
 _GRIP_R = _axes(-UP, FWD, -LEFT)  # hanging hand, top forward, screen facing out
+_RUN_GRIP_R = _axes(-np.sqrt(0.5) * (FWD - UP), np.sqrt(0.5) * (FWD + UP), LEFT)
+"""Phone in a runner's fist, forearm near horizontal: top tilted 45 deg forward from vertical,
+screen toward the body; gravity and the step's vertical force then load two axes, so a +-2 g
+accelerometer clips each later than one vertical axis would."""
 _FRONT_POCKET_R = _axes(-LEFT, UP, -FWD)  # upright, screen against the thigh
 _BACK_POCKET_R = _axes(LEFT, UP, FWD)  # upright, screen against the buttock
 _BAG_R = _axes(-LEFT, UP, -FWD)
@@ -107,7 +121,7 @@ PLACEMENTS: dict[str, Placement] = {
         Placement("ar", "hand", _AR_R, wobble_rot_rad=0.03, wobble_pos_m=0.004, wobble_hz=1.2,
                   gait_rock_rad=(0.04, 0.03),
                   arm=ArmPose(shoulder_flex=0.9, shoulder_abd=-0.1, elbow=0.9, swing=0.08, elbow_swing=0.2),
-                  cadence_factor=0.85, speed_factor=0.8),
+                  cadence_factor=0.85, speed_factor=0.8, look_around=True),
         Placement("phoning", "hand", _PHONING_R, wobble_rot_rad=0.03, wobble_pos_m=0.003, wobble_hz=1.0,
                   gait_rock_rad=(0.03, 0.03),
                   arm=ArmPose(shoulder_flex=0.45, shoulder_abd=0.35, elbow=2.35, swing=0.05, elbow_swing=0.1),
@@ -121,8 +135,8 @@ PLACEMENTS: dict[str, Placement] = {
                   wobble_hz=2.5, gait_rock_rad=(0.2, 0.06), ring_gain=0.23),
         Placement("bag", "torso_back", _BAG_R, wobble_rot_rad=0.05, wobble_pos_m=0.006, wobble_hz=2.0,
                   gait_rock_rad=(0.04, 0.04), ring_gain=0.2),
-        Placement("running_hand", "hand", _GRIP_R, wobble_rot_rad=0.05, wobble_pos_m=0.003, wobble_hz=2.5,
-                  gait_rock_rad=(0.1, 0.05), arm=RUNNING_ARM, running=True),
+        Placement("running_hand", "hand", _RUN_GRIP_R, wobble_rot_rad=0.05, wobble_pos_m=0.003, wobble_hz=2.5,
+                  gait_rock_rad=(0.3, 0.12), arm=RUNNING_PHONE_ARM, running=True),
         Placement("running_pocket", "front_pocket", _FRONT_POCKET_R, wobble_rot_rad=0.04, wobble_pos_m=0.004,
                   wobble_hz=3.0, gait_rock_rad=(0.12, 0.06), ring_gain=0.6, running=True),
     )

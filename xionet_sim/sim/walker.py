@@ -75,10 +75,18 @@ class WalkerParams:
         height_m: standing height (scales the humanoid).
         cadence_hz: steps per second at the preferred walking speed (1.7-2.1).
         step_length_m: step length at the preferred speed (0.6-0.8); preferred speed = product.
-        run_cadence_hz: steps per second when running at ``run_speed_mps``.
+        run_cadence_hz: steps per second when running at ``run_speed_mps``: 2.7-3.0 (160-180
+            steps/min, the preferred cadence of recreational runners, Heiderscheit et al. 2011,
+            Med Sci Sports Exerc 43(2):296); it hardly changes with speed at jogging speeds, runners
+            lengthen the step (Cavanagh & Kram 1989, Med Sci Sports Exerc 21(4):467), hence
+            ``RUN_CADENCE_SPEED_EXPONENT``.
         run_speed_mps: preferred running speed.
         bob_m: amplitude (half peak-to-peak) of the walking pelvis bob at step frequency.
-        run_bob_m: the same when running (flight phase).
+        run_contact_fraction: ground-contact time over step time when running (0.6-0.72 at
+            2-3.5 m/s: contact 0.22-0.27 s of a 0.35-0.37 s step). The running body's vertical
+            motion is the spring-mass model's: a half-sine vertical ground reaction force during
+            contact, none in flight, peak ``pi / (2 * fraction)`` body weights (Morin et al. 2005,
+            J Appl Biomech 21:167, eq. 4: 2.2-2.6 BW), whose mean over a step is one body weight.
         sway_m: amplitude of lateral sway at stride frequency.
         surge_m: amplitude of fore-aft surge at step frequency.
         pelvis_yaw_rad, pelvis_roll_rad: pelvis rotation and list at stride frequency.
@@ -90,6 +98,19 @@ class WalkerParams:
         speed_drift: relative RMS of slow speed drift; weave_radps: RMS of heading weave.
         fidget_rad: RMS of the band-limited joint motion of a standing person (weight shifts,
             a hand that is not a tripod); it fades out as the gait takes over.
+        stride_cv: coefficient of variation of the step time: 1.5-3 % in healthy adults walking
+            (Hausdorff et al. 1996, J Appl Physiol 80(5):1448) and running (Jordan et al. 2006, Gait
+            Posture 24:120). The fluctuation is slow and correlated over many strides (their
+            long-range correlation), and at a held speed step length varies with it (people keep
+            speed, not step length: Dingwell & Cusumano 2010, PLoS Comput Biol 6:e1000856).
+        sway_cv: coefficient of variation of the lateral sway amplitude stride to stride (step-width
+            variability is 10-20 %, Owings & Grabiner 2004, J Biomech 37:935).
+        impact_cv: coefficient of variation of the foot-strike impact from step to step.
+        tremor_radps: RMS angular rate of physiological tremor of a hand holding the phone, at
+            ``tremor_hz`` (8-12 Hz; Elble 2003, Clin Neurophysiol 114:624: physiological hand
+            tremor is a few tens of micrometres, i.e. hundredths of a degree, hence about
+            0.005-0.02 rad/s at 10 Hz). It never fades: a hand is not a tripod when standing either.
+        tremor_hz: centre frequency of that tremor.
     """
 
     height_m: float = 1.75
@@ -98,7 +119,7 @@ class WalkerParams:
     run_cadence_hz: float = 2.8
     run_speed_mps: float = 3.0
     bob_m: float = 0.012
-    run_bob_m: float = 0.035
+    run_contact_fraction: float = 0.66
     sway_m: float = 0.022
     surge_m: float = 0.008
     pelvis_yaw_rad: float = 0.08
@@ -110,6 +131,11 @@ class WalkerParams:
     speed_drift: float = 0.04
     weave_radps: float = 0.05
     fidget_rad: float = 0.04
+    stride_cv: float = 0.02
+    sway_cv: float = 0.12
+    impact_cv: float = 0.12
+    tremor_radps: float = 0.01
+    tremor_hz: float = 10.0
 
     @property
     def preferred_speed(self) -> float:
@@ -123,10 +149,10 @@ class WalkerParams:
             "height_m": height,
             "cadence_hz": rng.uniform(1.7, 2.1),
             "step_length_m": float(np.clip(rng.uniform(0.6, 0.8) * (0.9 + 0.1 * height / 1.75), 0.6, 0.8)),
-            "run_cadence_hz": rng.uniform(2.6, 3.0),
+            "run_cadence_hz": rng.uniform(2.75, 3.0),
             "run_speed_mps": rng.uniform(2.5, 3.5),
             "bob_m": rng.uniform(0.010, 0.015),
-            "run_bob_m": rng.uniform(0.03, 0.045),
+            "run_contact_fraction": rng.uniform(0.6, 0.72),
             "sway_m": rng.uniform(0.015, 0.03),
             "surge_m": rng.uniform(0.005, 0.012),
             "pelvis_yaw_rad": rng.uniform(0.05, 0.11),
@@ -136,6 +162,11 @@ class WalkerParams:
             "heel_strike_mps2": rng.uniform(6.0, 12.0),
             "heel_strike_hz": rng.uniform(9.0, 14.0),
             "fidget_rad": rng.uniform(0.02, 0.06),
+            "stride_cv": rng.uniform(0.015, 0.03),
+            "sway_cv": rng.uniform(0.1, 0.2),
+            "impact_cv": rng.uniform(0.08, 0.15),
+            "tremor_radps": rng.uniform(0.005, 0.02),
+            "tremor_hz": rng.uniform(8.0, 12.0),
         }
         values.update(overrides)
         return cls.from_dict(values)
@@ -185,11 +216,45 @@ SPINE_RING_ABSORPTION = 0.8
 """Share of the pelvis' pitch ringing that the spine cancels before it reaches the chest."""
 RING_LEVER_M = 0.4
 """Lever arm that turns the linear ringing amplitude into the legs' angular ringing."""
+RUN_CADENCE_SPEED_EXPONENT = 0.1
+"""Running cadence ~ speed ** this (Cavanagh & Kram 1989: stride rate rises only a few % from
+jogging to moderate running; step length takes up the speed)."""
+RUN_MIN_ACTIVITY = 0.9
+"""A runner's gait amplitude (joint excursions, arm pump) does not shrink with a slower pace the
+way a walker's steps do: running activity is at least this."""
+RUN_GRF_HARMONICS = 8
+"""Fourier terms of the running vertical force profile (to ~23 Hz at 2.9 steps/s)."""
+RUN_ARM_SWING_RAD = 0.35
+"""Shoulder flexion amplitude of the running arm pump (about +-20 deg about the shoulder with
+the elbow near 90 deg at jogging speeds; cf. Hinrichs 1987, Int J Sport Biomech 3:242, and
+Pontzer et al. 2009, J Exp Biol 212:523, where the arm swing of running is of that order)."""
+TREMOR_JOINTS = ("rz", "ry", "rx")
+"""Phone-to-hand rotations that physiological tremor shakes."""
 PULSE_SPAN_S = 2.0 * PULSE_HALF_SPAN * max(HEEL_SIGMA_S, IMPACT_SIGMA_S)
 
 # filter corners (rad/s): how fast each command is followed
 OMEGA = {"speed": 3.0, "turn": 6.0, "cadence": 3.0, "activity": 4.0, "run": 2.5, "arm": 4.0, "slot": 5.0,
-         "amp": 4.0, "drift": 0.3, "weave": 1.0, "fidget": 2.0 * np.pi * 1.2}
+         "amp": 4.0, "drift": 0.3, "weave": 1.0, "fidget": 2.0 * np.pi * 1.2,
+         "sway_var": 2.0 * np.pi * 0.5, "impact_var": 2.0 * np.pi * 2.0, "tremor": 2.0 * np.pi * 1.5}
+
+
+def running_vertical_coeffs(contact_fraction: float, cadence_hz: float, n: int = RUN_GRF_HARMONICS) -> np.ndarray:
+    """Fourier coefficients ``[c0, a1, b1, ...]`` (m) of the running body's vertical displacement
+    over one step (phase 0 at foot contact), from the spring-mass model's force (Morin et al. 2005):
+    vertical ground reaction force ``F = F_max sin(pi tau / t_c)`` during contact, 0 in flight,
+    ``F_max / (m g) = pi / (2 contact_fraction)`` so that the mean force over a step is the
+    weight. The vertical acceleration ``g (F / (m g) - 1)`` is integrated twice per harmonic at
+    step frequency ``cadence_hz``; the specific force of the body then peaks at ``F_max / m``."""
+    grid = np.linspace(0.0, 1.0, 1024, endpoint=False)
+    d = float(contact_fraction)
+    force = np.where(grid < d, np.pi / (2.0 * d) * np.sin(np.pi * np.minimum(grid, d) / d), 0.0)
+    acc = 9.81 * (force - force.mean())
+    spec = np.fft.rfft(acc) / grid.size
+    w = 2.0 * np.pi * float(cadence_hz)
+    out = [0.0]
+    for h in range(1, n + 1):
+        out += [-2.0 * spec[h].real / (h * w) ** 2, 2.0 * spec[h].imag / (h * w) ** 2]
+    return np.array(out)
 
 
 @dataclass
@@ -261,6 +326,8 @@ class Walker:
             names += [(f"{slot}_{k}", OMEGA["amp"]) for k in ("wrot", "wpos", "rocky", "rockx", "ring")]
         noise = [("drift", OMEGA["drift"]), ("weave", OMEGA["weave"])]
         noise += [(f"fidget_{k}", OMEGA["fidget"]) for k in FIDGET_JOINTS]
+        noise += [("sway_var", OMEGA["sway_var"]), ("impact_var", OMEGA["impact_var"])]
+        noise += [(f"tremor_{j}_{k}", OMEGA["tremor"]) for j in TREMOR_JOINTS for k in ("c", "s")]
         for slot in SLOTS:
             hz = {"hand": 1.5, "front_pocket": 2.5, "back_pocket": 2.5, "torso_back": 2.0}[slot]
             noise += [(f"{slot}_wob_{j}", 2.0 * np.pi * hz) for j in SLOT_JOINTS]
@@ -270,6 +337,9 @@ class Walker:
         # input std that gives unit output variance for held white noise: var = s^2 dt 3 omega / 16
         self._noise_std = 1.0 / np.sqrt(self.dt * 3.0 * omegas[self._noise] / 16.0)
         self.filter = SmoothFilter(omegas, self.dt)
+        # held white noise on the cadence input that gives the cadence channel unit output variance
+        self._cadence_noise_std = 1.0 / np.sqrt(self.dt * 3.0 * OMEGA["cadence"] / 16.0)
+        self._run_z = running_vertical_coeffs(self.params.run_contact_fraction, self.params.run_cadence_hz)
 
     def _slot_offsets(self) -> dict[str, np.ndarray]:
         """Phone-to-slot joint values that put each placement's phone in its nominal orientation."""
@@ -298,14 +368,14 @@ class Walker:
         u[c["speed"]] = speed
         u[c["turn"]] = float(np.clip(cmd.turn_rate, -MAX_TURN_RADPS, MAX_TURN_RADPS))
         if running:
-            cad = p.run_cadence_hz * (max(speed, 1.5) / p.run_speed_mps) ** 0.3
+            cad = p.run_cadence_hz * (max(speed, 1.5) / p.run_speed_mps) ** RUN_CADENCE_SPEED_EXPONENT
             length_ratio = speed / cad / (p.run_speed_mps / p.run_cadence_hz)
         else:
             cad = pl.cadence_factor * p.cadence_hz * (max(speed, 0.3) / p.preferred_speed) ** 0.45
             length_ratio = speed / cad / p.step_length_m
         u[c["cadence"]] = cad
         go = np.clip((speed - STAND_SPEED_MPS) / 0.3, 0.0, 1.0)
-        u[c["activity"]] = go * np.clip(length_ratio, 0.3, 1.4)
+        u[c["activity"]] = go * np.clip(length_ratio, RUN_MIN_ACTIVITY if running else 0.3, 1.4)
         u[c["run"]] = 1.0 if running else 0.0
         arm = pl.arm if (pl.arm is not None and pl.slot == "hand") else (plc.RUNNING_ARM if running else plc.NATURAL_ARM)
         for k, v in zip(("flex", "abd", "elbow", "swing", "eswing"),
@@ -365,7 +435,11 @@ class Walker:
         p, c, h = self.params, self.ch, self.humanoid
         t = self.t + self.dt * np.arange(1, n + 1)
         u = np.repeat(self._targets(cmd, self.placement)[None, :], n, axis=0)
-        u[:, self._noise] = self.rng.standard_normal((n, self._noise.size)) * self._noise_std
+        w = self.rng.standard_normal((n, self._noise.size + 1))
+        u[:, self._noise] = w[:, :-1] * self._noise_std
+        # stride-to-stride variability: the cadence wanders by stride_cv (relative), exactly
+        # integrated into the phase because it passes through the cadence channel itself
+        u[:, c["cadence"]] *= 1.0 + p.stride_cv * self._cadence_noise_std * w[:, -1]
         states = self.filter.run(u)
         y = SmoothFilter.jet(states)
         col = lambda name: y[:, c[name]]
@@ -391,7 +465,7 @@ class Walker:
         pos = self._p + np.cumsum(incr, axis=0)
         self._p, self._v, self._a = pos[-1].copy(), vel[-1].copy(), acc[-1].copy()
 
-        steps = self._detect_steps(t, phi.x, a.x, run.x)
+        steps = self._detect_steps(t, phi.x, a.x, run.x, col("impact_var").x)
         onsets = np.array([o[0] for o in self._onsets])
         amps = np.array([o[2] for o in self._onsets])
         ring = gabor_pulses(t, onsets, amps, p.heel_strike_hz, HEEL_SIGMA_S) * (1.0 / (2.0 * np.pi * p.heel_strike_hz) ** 2)
@@ -403,12 +477,19 @@ class Walker:
         self._onsets = [o for o in self._onsets if o[0] > t[-1] - PULSE_SPAN_S]
 
         surge = a * (phi * 2.0 - 0.3).sin() * p.surge_m * self.scale + impact * 0.4
-        sway = a * phi.sin() * (-p.sway_m * self.scale) * (walk + run * 0.5)
+        sway = a * phi.sin() * (-p.sway_m * self.scale) * (walk + run * 0.5) * (1.0 + col("sway_var") * p.sway_cv)
         q: dict[str, Jet] = {}
         q["root_x"] = Jet(pos[:, 0], vel[:, 0], acc[:, 0]) + cs * surge - sn * sway
         q["root_y"] = Jet(pos[:, 1], vel[:, 1], acc[:, 1]) + sn * surge + cs * sway
-        bob = walk * ((phi - 0.15) * 2.0).cos() * (-p.bob_m) + run * ((phi - 0.5) * 2.0).cos() * (-p.run_bob_m)
-        q["root_z"] = (a * bob - a * run * 0.04 + 0.95) * self.scale + heel
+        bob = walk * ((phi - 0.15) * 2.0).cos() * (-p.bob_m)
+        # spring-mass vertical motion, contact at phase 0; the coefficients were integrated at the
+        # nominal running cadence f0: (f0 / f)^2 keeps the force profile at the actual cadence f
+        cad = col("cadence")
+        f0 = self.params.run_cadence_hz
+        inv2 = Jet(f0**2 / cad.x**2, -2.0 * f0**2 * cad.d / cad.x**3,
+                   f0**2 * (6.0 * cad.d**2 / cad.x**4 - 2.0 * cad.dd / cad.x**3))
+        run_z = run * harmonic(phi * 2.0, self._run_z) * inv2
+        q["root_z"] = (a * bob - a * run * 0.04 + 0.95) * self.scale + a * run_z + heel
         q["root_yaw"] = psi + a * phi.cos() * p.pelvis_yaw_rad
         q["root_pitch"] = 0.03 + a * run * 0.12 + a * (phi * 2.0).cos() * 0.02 + (heel_r + heel_l) * PELVIS_PITCH_RING
         q["root_roll"] = a * phi.sin() * p.pelvis_roll_rad
@@ -423,7 +504,7 @@ class Walker:
             q[f"knee_{side}"] = a * g("knee") + hs
             q[f"ankle_{side}"] = a * g("ankle")
             q[f"hip_abd_{side}"] = a * sphi.sin() * 0.04
-        arm_amp = walk * p.arm_swing_rad + run * 0.6
+        arm_amp = walk * p.arm_swing_rad + run * RUN_ARM_SWING_RAD
         q["shoulder_flex_r"] = col("arm_r_flex") + a * arm_amp * col("arm_r_swing") * (phi - 0.2).cos() * -1.0
         q["shoulder_abd_r"] = col("arm_r_abd")
         q["elbow_r"] = col("arm_r_elbow") + a * col("arm_r_eswing") * (phi - 0.6).cos() * (-0.15)
@@ -448,6 +529,13 @@ class Walker:
         standing = (1.0 - a) * p.fidget_rad
         for joint, share in FIDGET_JOINTS.items():
             q[joint] = q[joint] + standing * col(f"fidget_{joint}") * share
+        # physiological tremor of the hand holding the phone: narrow-band noise at tremor_hz
+        # (two quadrature carriers, each amplitude-modulated by a slow noise), RMS rate tremor_radps
+        carrier = Jet(2.0 * np.pi * p.tremor_hz * t, np.full(n, 2.0 * np.pi * p.tremor_hz), np.zeros(n))
+        amp = p.tremor_radps / (2.0 * np.pi * p.tremor_hz) / np.sqrt(len(TREMOR_JOINTS))
+        for j in TREMOR_JOINTS:
+            trem = col(f"tremor_{j}_c") * carrier.cos() + col(f"tremor_{j}_s") * carrier.sin()
+            q[f"hand_{j}"] = q[f"hand_{j}"] + trem * amp
 
         qpos, qvel, qacc = np.zeros((n, h.nq)), np.zeros((n, h.nq)), np.zeros((n, h.nq))
         for name, jet in q.items():
@@ -470,7 +558,7 @@ class Walker:
                      slot_from=slot_from, slot_to=slot_to, blend=blend, move=move, placement=placement,
                      steps=steps)
 
-    def _detect_steps(self, t, phi, activity, run) -> list:
+    def _detect_steps(self, t, phi, activity, run, impact_var) -> list:
         """Foot contacts where the stride phase crosses a multiple of pi (right at even, left at odd)."""
         prev = np.concatenate([[self._phase_prev], phi[:-1]])
         k_prev, k_now = np.floor(prev / np.pi), np.floor(phi / np.pi)
@@ -480,6 +568,7 @@ class Walker:
             t0 = t[i] - self.dt * (1.0 - frac)
             side = int(k_now[i]) % 2
             amp = self.params.heel_strike_mps2 * activity[i] * (1.0 + 2.0 * run[i])
+            amp *= max(0.0, 1.0 + self.params.impact_cv * impact_var[i])
             self._onsets.append((t0, side, amp))
             if activity[i] > STEP_ACTIVITY:
                 steps.append((float(t0), side))
