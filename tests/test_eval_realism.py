@@ -76,3 +76,62 @@ def test_realism_command_reports_a_missing_folder(tmp_path, capsys):
     assert rc == 2
     assert "nope" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_limits_are_stated_for_every_check():
+    lim = realism.limits()
+    from helpers import make_sequence
+
+    s = realism.imu_stats([make_sequence(n=6000)])
+    assert set(realism.compare_mode(s, s)["checks"]) <= set(lim)
+    assert "25 %" in lim["gyro_p5_within_25pct"] and "10th-90th" in lim["step_peak_in_real_range"]
+    assert "limits checked" in realism.format_limits(lim)
+
+
+def _fake_real(name, phone, mode, seed):
+    from helpers import make_sequence
+
+    seq = make_sequence(n=200 * 30, rate=200.0, seed=seed, name=name)
+    _, x = _gait_like(30.0, f_step=1.4, seed=seed)
+    seq.accel[:, 2] = np.interp(seq.t, np.arange(x.size) / RATE, x)
+    seq.gyro[:] += 0.3 * np.sin(2 * np.pi * 0.7 * seq.t)[:, None]
+    seq.meta.update({"carrying_mode": mode, "phone": phone})
+    return seq
+
+
+def test_realism_compares_per_phone_model_and_strict_fails(monkeypatch, tmp_path, capsys):
+    """A mode recorded with two phone models: one pooled row and one row per phone, each
+    simulated with that phone's preset; --json writes the report; --strict exits 1 on a failure."""
+    from types import SimpleNamespace
+
+    from xionet_sim.data import formats
+
+    real = [_fake_real("a", "Nexus5", "texting", 1), _fake_real("b", "iPhone5", "texting", 2),
+            _fake_real("c", "Nexus5", "swinging", 3)]
+    monkeypatch.setattr(formats, "read_dataset", lambda fmt, root: SimpleNamespace(sequences=real, skipped=[]))
+    out, js = tmp_path / "out", tmp_path / "j" / "r.json"
+    rc = main(["realism", "--real", str(tmp_path), "--out", str(out), "--duration", "20", "--people", "1",
+               "--modes", "texting", "--json", str(js), "--strict"])
+    report = json.loads(js.read_text())
+    assert set(report["modes"]) == {"texting"}  # --modes
+    assert set(report["by_phone"]) == {"texting/Nexus5", "texting/iPhone5"}
+    assert report["by_phone"]["texting/Nexus5"]["sim_imu"] == "nexus5" and report["by_phone"]["texting/iPhone5"]["sim_imu"] == "phone"
+    assert report["modes"]["texting"]["phones"] == ["Nexus5", "iPhone5"] and report["modes"]["texting"]["sim_imu"] == ["nexus5", "phone"]
+    assert set(report["limits"]) >= set(report["modes"]["texting"]["checks"])
+    assert not report["all_passed"] and rc == 1  # a synthetic "real" set no person matches
+    text = capsys.readouterr().out
+    assert "per phone model" in text and "limits checked" in text and "0/1 modes pass" in text
+    assert json.loads((out / "realism.json").read_text()) == report
+
+
+def test_realism_running_in_hand_on_real_data(tyrex_root, tmp_path):
+    """Running in hand: the simulated step-frequency peak lies in the real range (2.7-2.9 Hz),
+    where the walker of issue 15 peaked at 1.2 Hz (the arm swing)."""
+    rc = main(["realism", "--real", str(tyrex_root), "--out", str(tmp_path), "--duration", "20", "--people", "1",
+               "--modes", "running_hand"])
+    assert rc == 0
+    modes = json.loads((tmp_path / "realism.json").read_text())["modes"]
+    assert set(modes) == {"running_hand"}
+    for r in modes.values():
+        assert r["checks"]["step_peak_in_real_range"], r["sim"]["step_peak_hz"]
+        assert 2.6 <= r["sim"]["step_peak_hz"] <= 3.0

@@ -4,8 +4,11 @@ Reads the real recordings with the project's Tyrex reader, simulates the same ca
 (the Tyrex-like "room" scenario: loops with frequent turns in a small area) with the IMU preset
 of the real phone (``nexus5`` -> ``phone_2g``, ``iphone5`` -> ``phone``; ``--imu`` overrides), and
 prints the table of :mod:`xionet_sim.eval.realism`; writes ``realism.json``, ``realism.png``
-and ``realism.txt`` into ``--out``. Exit status 0 whether or not the targets are met (the
-table says which are); 2 on a user error.
+and ``realism.txt`` into ``--out`` (``--json PATH``: the report there as well). Modes are compared
+with all phones pooled and, where a mode was recorded with several phone models, per phone model
+as well (each simulated with that phone's preset). The report states the limits it checks
+(``limits``). Exit status 0 whether or not the targets are met (the table says which are), 1
+under ``--strict`` when a mode fails; 2 on a user error.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ def register(subparsers) -> None:
     p.add_argument("--people", type=int, default=DEFAULT_PEOPLE, help="simulated people per mode (default %(default)s)")
     p.add_argument("--imu", default="auto", help="IMU preset for the simulation, or 'auto' to match the real phone")
     p.add_argument("--scenario", default="room", help="pedestrian scenario (default %(default)s)")
+    p.add_argument("--json", type=Path, default=None, help="also write the JSON report to this path")
+    p.add_argument("--strict", action="store_true", help="exit 1 unless every compared mode passes (an acceptance test)")
+    p.add_argument("--modes", default=None, help="comma-separated carrying modes to compare (default: every mode of the real set)")
     p.set_defaults(func=handler)
 
 
@@ -46,14 +52,53 @@ def _preset_for(seq, override: str) -> str:
     return phone if phone in PRESETS else "phone"
 
 
+def _group_key(seq) -> tuple[str, str]:
+    return str(seq.meta.get("carrying_mode") or ""), str(seq.meta.get("phone") or "unknown")
+
+
+def _simulate_group(mode: str, placement: str, group: list, preset: str, seed: int, people: int,
+                    duration: float | None, scenario: str, progress) -> tuple[list, dict]:
+    """Simulated people for the real recordings ``group`` of one mode and phone, following their
+    protocol (length, lead-in and lead-out without walking)."""
+    from ..sim import placements as plc
+    from ..sim.pedestrian import simulate_sequence
+
+    bounds = np.array([realism.gait_bounds(realism.norms(s)[0]) for s in group])
+    lead_in, lead_out = (float(v) for v in bounds.mean(axis=0))
+    dur = duration or min(MAX_DURATION_S, float(np.mean([s.duration for s in group])))
+    lead_in, lead_out = min(lead_in, 0.25 * dur), min(lead_out, 0.25 * dur)
+    sims = []
+    for i in range(people):
+        sim_seed = seed * 1000 + 17 * i + plc.PLACEMENT_CODES[placement]
+        progress(f"realism: simulating {mode} ({preset}), person {i + 1}/{people}, seed {sim_seed}")
+        sims.append(simulate_sequence("pedestrian", dur, sim_seed, preset,
+                                      {"scenario": scenario, "placement": placement, "placement_changes": 0,
+                                       "lead_in_s": lead_in, "lead_out_s": lead_out}))
+    return sims, {"duration_s": dur, "lead_in_s": lead_in, "lead_out_s": lead_out}
+
+
+def _result(real_seqs: list, sims: list, presets: list[str], protocol) -> tuple[dict, tuple]:
+    r_stats, s_stats = realism.imu_stats(real_seqs), realism.imu_stats(sims)
+    res = realism.compare_mode(r_stats, s_stats)
+    res["real_sequences"] = [s.name for s in real_seqs]
+    res["phones"] = sorted({str(s.meta.get("phone") or "unknown") for s in real_seqs})
+    res["sim_imu"] = presets[0] if len(set(presets)) == 1 else sorted(set(presets))
+    res["protocol"] = protocol
+    res["sim_people"] = [{k: s.meta[k] for k in ("cadence_hz", "step_length_m", "speed_mps", "height_m", "person_seed")}
+                         for s in sims]
+    return res, (r_stats, s_stats)
+
+
 def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None, people: int = DEFAULT_PEOPLE,
-        imu: str = "auto", scenario: str = "room", progress=print) -> dict:
-    """Compare and write the outputs; returns the per-mode results."""
+        imu: str = "auto", scenario: str = "room", progress=print, modes: list[str] | None = None,
+        json_path: Path | None = None) -> dict:
+    """Compare and write the outputs; returns the report (``modes``: per carrying mode, all phones
+    pooled; ``by_phone``: per carrying mode and phone model, each simulated with that phone's
+    preset; ``limits``: what the checks require)."""
     from ..data import formats
     from ..data.formats import tyrex
     from ..data.store import atomic_path, write_json_atomic
     from ..sim import placements as plc
-    from ..sim.pedestrian import simulate_sequence
 
     if duration is not None and duration < 20.0:
         raise ConfigError(f"--duration: at least 20 s are needed for {realism.WINDOW_S:.0f} s spectral windows, got {duration}")
@@ -61,61 +106,75 @@ def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None
         raise ConfigError(f"--people: at least 1, got {people}")
     if not Path(real_root).exists():
         raise DataFormatError(real_root, None, "no such folder (expected a Tyrex-layout dataset root)")
+    wanted = None
+    if modes:
+        wanted = {plc.get(m).name for m in modes}
     read = formats.read_dataset(tyrex, real_root)
     for item in read.skipped:
         progress(f"realism: skipped ({item.kind}) {item.path}: {item.reason}")
-    real = read.sequences
-    by_mode = defaultdict(list)
-    for s in real:
-        by_mode[s.meta.get("carrying_mode")].append(s)
-    stats_by_mode, results, skipped = {}, {}, []
-    for mode in sorted(m for m in by_mode if m):
+    groups = defaultdict(list)
+    for s in read.sequences:
+        groups[_group_key(s)].append(s)
+    stats_by_mode, results, by_phone, skipped = {}, {}, {}, []
+    for mode in sorted({m for m, _ in groups if m}):
         try:
             placement = plc.get(mode).name
         except ConfigError:
             skipped.append(mode)
             continue
-        preset = _preset_for(by_mode[mode][0], imu)
-        # follow the real protocol: its length, its lead-in and lead-out without walking
-        bounds = np.array([realism.gait_bounds(realism.norms(s)[0]) for s in by_mode[mode]])
-        lead_in, lead_out = (float(v) for v in bounds.mean(axis=0))
-        dur = duration or min(MAX_DURATION_S, float(np.mean([s.duration for s in by_mode[mode]])))
-        lead_in, lead_out = min(lead_in, 0.25 * dur), min(lead_out, 0.25 * dur)
-        sims = []
-        for i in range(people):
-            sim_seed = seed * 1000 + 17 * i + plc.PLACEMENT_CODES[placement]
-            progress(f"realism: simulating {mode} ({preset}), person {i + 1}/{people}, seed {sim_seed}")
-            sims.append(simulate_sequence("pedestrian", dur, sim_seed, preset,
-                                          {"scenario": scenario, "placement": placement, "placement_changes": 0,
-                                           "lead_in_s": lead_in, "lead_out_s": lead_out}))
-        r_stats, s_stats = realism.imu_stats(by_mode[mode]), realism.imu_stats(sims)
-        res = realism.compare_mode(r_stats, s_stats)
-        res["real_sequences"] = [s.name for s in by_mode[mode]]
-        res["sim_imu"] = preset
-        res["protocol"] = {"duration_s": dur, "lead_in_s": lead_in, "lead_out_s": lead_out}
-        res["sim_people"] = [{k: s.meta[k] for k in ("cadence_hz", "step_length_m", "speed_mps", "height_m", "person_seed")} for s in sims]
+        if wanted is not None and placement not in wanted:
+            continue
+        real_all, sims_all, presets, protocols = [], [], [], {}
+        phones = sorted(ph for m, ph in groups if m == mode)
+        for phone in phones:
+            group = groups[(mode, phone)]
+            preset = _preset_for(group[0], imu)
+            sims, protocol = _simulate_group(mode, placement, group, preset, seed, people, duration, scenario, progress)
+            real_all += group
+            sims_all += sims
+            presets.append(preset)
+            protocols[phone] = protocol
+            if len(phones) > 1:
+                by_phone[f"{mode}/{phone}"] = _result(group, sims, [preset], protocol)[0]
+        res, pair = _result(real_all, sims_all, presets, protocols[phones[0]] if len(phones) == 1 else protocols)
         results[mode] = res
-        stats_by_mode[mode] = (r_stats, s_stats)
+        stats_by_mode[mode] = pair
+        if len(phones) == 1:
+            by_phone[f"{mode}/{phones[0]}"] = res
     if not results:
-        raise DataFormatError(real_root, "carrying_mode", f"no carrying mode the simulator knows (found {sorted(by_mode)})")
-    table = realism.format_table(results)
+        raise DataFormatError(real_root, "carrying_mode", f"no carrying mode the simulator knows (found {sorted({m for m, _ in groups})})")
+    limits = realism.limits()
+    table = realism.format_table(results) + "\n" + realism.format_limits(limits)
+    per_phone = {k: v for k, v in by_phone.items() if v is not results[k.split("/")[0]]}
+    if per_phone:  # modes recorded with several phone models
+        table += "\n\nper phone model:\n" + realism.format_table(per_phone)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     report = {"config": {"real": str(real_root), "seed": seed, "duration_s": duration, "people": people, "imu": imu,
-                         "scenario": scenario, "analysis_rate_hz": realism.ANALYSIS_RATE_HZ,
+                         "scenario": scenario, "modes": sorted(wanted) if wanted else None,
+                         "analysis_rate_hz": realism.ANALYSIS_RATE_HZ,
                          "step_band_hz": realism.STEP_BAND_HZ, "bands_hz": realism.BANDS_HZ,
                          "tolerance": realism.PERCENTILE_TOLERANCE},
-              "modes": results, "skipped_modes": skipped,
+              "limits": limits,
+              "modes": results, "by_phone": by_phone, "skipped_modes": skipped,
+              "modes_passed": sorted(m for m, r in results.items() if r["passed"]),
+              "modes_failed": sorted(m for m, r in results.items() if not r["passed"]),
               "all_passed": all(r["passed"] for r in results.values())}
     write_json_atomic(out / "realism.json", report)
+    if json_path is not None:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(Path(json_path), report)
     with atomic_path(out / "realism.png", suffix=".png") as tmp:
         realism.plot(results, stats_by_mode, tmp)
     with atomic_path(out / "realism.txt") as tmp:
         tmp.write_text(table + "\n")
     print(table)
+    print(f"realism: {len(report['modes_passed'])}/{len(results)} modes pass")
     return report
 
 
 def handler(args) -> int:
-    run(args.real, args.out, args.seed, args.duration, args.people, args.imu, args.scenario)
-    return 0
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()] if args.modes else None
+    report = run(args.real, args.out, args.seed, args.duration, args.people, args.imu, args.scenario,
+                 modes=modes, json_path=args.json)
+    return 1 if args.strict and not report["all_passed"] else 0

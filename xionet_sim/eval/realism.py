@@ -198,6 +198,23 @@ def compare_mode(real: ImuStats, sim: ImuStats) -> dict:
     }
 
 
+def limits() -> dict:
+    """The checks of :func:`compare_mode`, in words and numbers (written into every report)."""
+    tol = int(PERCENTILE_TOLERANCE * 100)
+    return {
+        "step_peak_in_real_range": (f"simulated |accel| peak in {STEP_BAND_HZ[0]}-{STEP_BAND_HZ[1]} Hz inside the real "
+                                    f"{RANGE_PERCENTILES[0]}th-{RANGE_PERCENTILES[1]}th percentile of {WINDOW_S:.0f} s "
+                                    f"window peaks, widened by {RANGE_MARGIN_HZ:.2f} Hz"),
+        **{f"{k}_within_{tol}pct": f"simulated {k.replace('_p', ' p')} within +-{tol} % of the real one"
+           for k in ("accel_p5", "accel_p95", "gyro_p5", "gyro_p95")},
+        "analysis": f"both sides resampled to {ANALYSIS_RATE_HZ:.0f} Hz; |accel| in m/s^2, |gyro| in rad/s",
+    }
+
+
+def format_limits(lim: dict) -> str:
+    return "limits checked:\n" + "\n".join(f"  {k}: {v}" for k, v in lim.items())
+
+
 def format_table(results: dict[str, dict]) -> str:
     """A plain-text table, one block of rows per mode."""
     lines = []
