@@ -206,10 +206,24 @@ def _alive(pids: list[int]) -> list[int]:
     return left
 
 
+SIGINT_DEFAULT = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+"""First line of a child's ``-c`` script: it takes Ctrl-C even when the test run ignores SIGINT
+(a job started with ``&`` from a non-interactive shell does, and the CLI rightly keeps an
+inherited "ignore")."""
+
+
+@pytest.fixture
+def sigint_handled():
+    """Python's own Ctrl-C handler in this process for the test, whatever the runner inherited."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 def _start_generate(tmp_path, *extra, sleep_s=30.0, new_session=False) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(TESTS)]), "MUJOCO_GL": "egl",
            "XIONET_FAKE_SIM_LOG": str(tmp_path / "calls.log")}
-    argv = [sys.executable, "-c", FAKE_CLI, "generate", "--platform", "fake", "--sequences", "4", "--duration", "3",
+    argv = [sys.executable, "-c", SIGINT_DEFAULT + FAKE_CLI, "generate", "--platform", "fake", "--sequences", "4", "--duration", "3",
             "--imu", "ideal", "--out", str(tmp_path / "store"), "--workers", "2", "--option", f"sleep_s={sleep_s}",
             "--no-progress", *extra]
     return subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -288,7 +302,7 @@ def test_ctrl_c_during_worker_start_up_prints_no_worker_traceback(tmp_path):
         _kill_all(proc, family)
 
 
-def test_a_signal_while_workers_start_is_raised_once_they_have_started():
+def test_a_signal_while_workers_start_is_raised_once_they_have_started(sigint_handled):
     """Python runs handlers in the main thread even when another thread took the signal: a
     KeyboardInterrupt in the middle of starting a worker would leave it reading half its
     start-up data (an EOFError traceback from the worker)."""
@@ -310,7 +324,7 @@ def test_a_signal_while_workers_start_is_raised_once_they_have_started():
 
 
 def test_second_ctrl_c_exits_at_once():
-    script = ("import time\nfrom xionet_sim import lifecycle\nwith lifecycle.supervised():\n"
+    script = (SIGINT_DEFAULT + "import time\nfrom xionet_sim import lifecycle\nwith lifecycle.supervised():\n"
               "    try:\n        print('ready', flush=True); time.sleep(60)\n"
               "    except KeyboardInterrupt:\n        print('cleaning up', flush=True); time.sleep(60)\n")
     proc = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "PYTHONPATH": str(REPO)},
