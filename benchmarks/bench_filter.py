@@ -146,15 +146,13 @@ def main(argv=None) -> int:
 
 def _time_generated(platform: str, seconds: float, seed: int) -> None:
     """Rung (a) on one simulated sequence: filter time and ATE (what the synthetic walk misses)."""
-    from xionet_sim.eval.pipeline import ekf_config_for, run_ekf
+    from xionet_sim.eval.pipeline import run_oracle
     from xionet_sim.sim.generate import DEFAULT_IMU, SIMULATORS, load_simulator
 
     w0 = time.perf_counter()
     seq = load_simulator(SIMULATORS[platform])(platform, seconds, seed, DEFAULT_IMU[platform])
     sim_s = time.perf_counter() - w0
-    cfg = ekf_config_for(seq, {"meas_cov_scale": 1.0})
-    (traj, res), w, c = _timed(lambda: run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, seed=2, q=seq.gt_q), cfg,
-                                               target="imu"))
+    (traj, res), w, c = _timed(lambda: run_oracle(seq, seed=2))
     ate = float(np.sqrt(np.nanmean(np.sum((traj.p_est - traj.p_gt) ** 2, axis=1))))
     print(f"generated {platform} sequence (seed {seed}, {DEFAULT_IMU[platform]} IMU, {seconds:.0f} s; simulated in "
           f"{sim_s:.1f} s): filter {w:.2f} s wall, {c:.2f} s cpu = {seconds / c:.0f}x real time (cpu); "

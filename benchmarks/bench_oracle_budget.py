@@ -31,8 +31,7 @@ import time
 import numpy as np
 
 from xionet_sim.config import parse_key_values
-from xionet_sim.eval.pipeline import ekf_config_for, run_ekf
-from xionet_sim.filter.runner import GroundTruthSource
+from xionet_sim.eval.pipeline import ekf_config_for, run_oracle
 from xionet_sim.sim import imu as imu_mod
 from xionet_sim.sim.generate import DEFAULT_IMU, SIMULATORS, load_simulator
 
@@ -57,8 +56,7 @@ def rung_a(platform: str, seed: int, duration: float, spec: imu_mod.ImuSpec, ekf
     finally:
         imu_mod.PRESETS[base] = saved
     preset_meta = {**seq.meta, "imu": base} if "imu" in seq.meta else seq.meta  # priors of the preset, not the variant
-    cfg = ekf_config_for(seq.replace(meta=preset_meta), {"meas_cov_scale": 1.0, **(ekf or {})})
-    traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), cfg, target="imu")
+    traj, res = run_oracle(seq, ekf_config_for(seq.replace(meta=preset_meta), ekf))
     e = np.linalg.norm(traj.p_est - traj.p_gt, axis=1)
     return float(np.sqrt(np.mean(e**2))), bool(res.stats.diverged)
 

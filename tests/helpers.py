@@ -19,3 +19,14 @@ def make_sequence(n: int = 2000, rate: float = 200.0, seed: int = 0, name: str =
     v = np.gradient(p, t, axis=0)
     return ImuSequence(name=name, t=t, gyro=gyro, accel=accel, platform=platform, gt_p=p, gt_q=q, gt_v=v,
                        meta={"device": "synthetic"}, source={"kind": "test", "seed": seed})
+
+
+def make_training_store(root):
+    """A tiny native store to train on: two synthetic training sequences and one validation one."""
+    from xionet_sim.data.store import DatasetStore
+
+    st = DatasetStore(root, create=True)
+    for i in range(2):
+        st.add(make_sequence(800, seed=i, name=f"tr{i}"), "train")
+    st.add(make_sequence(600, seed=7, name="va0"), "val")
+    return st

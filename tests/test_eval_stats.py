@@ -9,10 +9,9 @@ import json
 import numpy as np
 import pytest
 import torch
-from helpers import make_sequence
+from helpers import make_training_store
 
 from xionet_sim.data.dataset import WindowDataset
-from xionet_sim.data.store import DatasetStore
 from xionet_sim.data.windows import WindowSpec
 from xionet_sim.eval import stats
 from xionet_sim.eval.benchmark import DEFAULT_THREADS, machine, pinned_runtime
@@ -149,11 +148,7 @@ def test_pinned_runtime_pins_and_restores():
 
 @pytest.fixture(scope="module")
 def tiny_store(tmp_path_factory):
-    st = DatasetStore(tmp_path_factory.mktemp("data") / "store", create=True)
-    for i in range(2):
-        st.add(make_sequence(800, seed=i, name=f"tr{i}"), "train")
-    st.add(make_sequence(600, seed=7, name="va0"), "val")
-    return st
+    return make_training_store(tmp_path_factory.mktemp("data") / "store")
 
 
 THREAD_TOLERANCE = 1e-4

@@ -10,11 +10,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import make_sequence
+from helpers import make_training_store
 
 from xionet_sim.cli import main as cli_main
 from xionet_sim.data.dataset import Augment, WindowDataset
-from xionet_sim.data.store import DatasetStore
 from xionet_sim.data.windows import WindowSpec
 from xionet_sim.errors import ConfigError, TrainingError
 from xionet_sim.models import registry
@@ -28,11 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
-    st = DatasetStore(tmp_path_factory.mktemp("data") / "store", create=True)
-    for i in range(2):
-        st.add(make_sequence(800, seed=i, name=f"tr{i}"), "train")
-    st.add(make_sequence(600, seed=7, name="va0"), "val")
-    return st
+    return make_training_store(tmp_path_factory.mktemp("data") / "store")
 
 
 def _config(store, **kw) -> TrainConfig:

@@ -27,7 +27,6 @@ from ..config import from_dict, to_dict
 from ..data.store import DatasetStore
 from ..errors import BenchmarkError, XIONetSimError
 from ..filter.ekf import EkfConfig
-from ..filter.runner import GroundTruthSource
 from ..models.classifier import Router
 from . import metrics
 from .cache import StageCache, content_key, source_fingerprint
@@ -41,13 +40,9 @@ from .pipeline import (
     predict_displacements,
     run_ekf,
     run_network_only,
+    run_oracle,
 )
 from .report import LADDER
-
-ORACLE_NOISE_M = 0.01
-"""Per-axis 1-sigma of the noise on the oracle rungs' ground-truth displacements (1 cm)."""
-
-
 from .suite import ModelSpec, Suite
 
 QUADRUPED_ROBOTS = ("go2", "anymal")
@@ -539,10 +534,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         """Rungs (a) and (b): the filter fed ground-truth displacements (1 cm noise) of the IMU
         itself (scored on the IMU's trajectory) or of the odometry target."""
         def run(seq):
-            p = seq.gt_p if target == "imu" else seq.target_p
-            src = GroundTruthSource(p, noise_sigma=ORACLE_NOISE_M, q=seq.gt_q)
-            cfg = dataclasses.replace(h.ekf_for(seq), meas_cov_scale=1.0)  # the noise is known and independent
-            traj, res = run_ekf(seq, src, cfg, target=target)
+            traj, res = run_oracle(seq, h.ekf_for(seq), target)
             return traj, _filter_extra(res)
         return run
 
@@ -551,13 +543,10 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         filter settings: the filter's own share of rung (a); the rest is the IMU's errors."""
         from ..sim.generate import config_from_store, error_free_twin
 
-        gen = config_from_store(DatasetStore(ref.path))
-
         def run(seq):
+            gen = config_from_store(DatasetStore(ref.path))  # read on a cache miss only
             twin = error_free_twin(seq, gen.platform, gen.duration, gen.imu_name, gen.options)
-            src = GroundTruthSource(twin.gt_p, noise_sigma=ORACLE_NOISE_M, q=twin.gt_q)
-            cfg = dataclasses.replace(h.ekf_for(seq), meas_cov_scale=1.0)
-            traj, res = run_ekf(twin, src, cfg, target="imu")
+            traj, res = run_oracle(twin, h.ekf_for(seq))
             return traj, _filter_extra(res)
         return run
 
@@ -619,10 +608,12 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                 continue
             if group == "sim_to_real" and ref.role != "real-test":
                 continue
-            if runner is error_free_oracle_runner and ref.role != "sim":
-                continue  # only a simulated sequence can be run again without its sensor's errors
+            run = runner
+            if runner is error_free_oracle_runner:
+                if ref.role != "sim":
+                    continue  # only a simulated sequence can be run again without its sensor's errors
+                run = runner(ref)
             try:
-                run = error_free_oracle_runner(ref) if runner is error_free_oracle_runner else runner
                 row = h.evaluate(title, key_parts, ref, name, run)
             except XIONetSimError as exc:
                 h.notes.append(f"{title} on {ref.name}/{name}: {exc}")

@@ -24,7 +24,7 @@ from ..data import windows
 from ..data.sequence import ImuSequence
 from ..errors import BenchmarkError
 from ..filter.ekf import EkfConfig
-from ..filter.runner import FilterResult, InitialState, run_filter
+from ..filter.runner import FilterResult, GroundTruthSource, InitialState, run_filter
 from ..models.classifier import Router
 
 
@@ -199,6 +199,22 @@ def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bi
     traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), p_ref, part.valid,
                             {"stats": result.stats, "static_start": setup.static_start})
     return traj, result
+
+
+ORACLE_NOISE_M = 0.01
+"""Per-axis 1-sigma of the noise on the oracle rungs' ground-truth displacements (1 cm)."""
+
+
+def run_oracle(seq: ImuSequence, config: EkfConfig | None = None, target: str = "imu",
+               seed: int = 0) -> tuple[TrajectoryResult, FilterResult]:
+    """Oracle rungs (a) and (b): the filter fed ground-truth displacements (1 cm noise) of the
+    IMU itself (scored on the IMU's trajectory) or of the odometry target. ``config`` defaults
+    to :func:`ekf_config_for`; its measurement scale is set to 1 (the noise is known and
+    independent)."""
+    p = seq.gt_p if target == "imu" else seq.target_p
+    source = GroundTruthSource(p, noise_sigma=ORACLE_NOISE_M, seed=seed, q=seq.gt_q)
+    config = dataclasses.replace(config or ekf_config_for(seq), meas_cov_scale=1.0)
+    return run_ekf(seq, source, config, target=target)
 
 
 def attitude_without_ground_truth(seq: ImuSequence) -> tuple[np.ndarray, str]:
