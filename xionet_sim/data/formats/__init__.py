@@ -28,22 +28,42 @@ from ...errors import ConfigError
 from .reading import FAILED, NOT_A_RECORDING, DatasetRead, Skipped, Survey, read_dataset, read_units, survey
 
 __all__ = ["FAILED", "FORMATS", "NOT_A_RECORDING", "DatasetRead", "Skipped", "Survey", "detect_format", "get_format",
-           "names", "read_dataset", "read_units", "survey"]
+           "names", "read_dataset", "read_units", "register_format", "survey"]
 
 FORMAT_MODULES = {
-    "tyrex": "tyrex",
-    "ronin": "ronin",
-    "tlio": "tlio",
-    "grandtour": "grandtour",
-    "go2csv": "go2csv",
-    "euroc": "euroc",
-    "rosbag": "rosbag",
+    "tyrex": ".tyrex",
+    "ronin": ".ronin",
+    "tlio": ".tlio",
+    "grandtour": ".grandtour",
+    "go2csv": ".go2csv",
+    "euroc": ".euroc",
+    "rosbag": ".rosbag",
 }
-"""Format name -> module in this package. Detection tries them in this order."""
+"""Format name -> module (a leading dot: in this package). Detection tries them in this order."""
+
+REQUIRED_FUNCTIONS = ("detect", "sequences", "sequence_name", "read")
+"""What every format module must define (see the contract above)."""
 
 
 def names() -> list[str]:
     return list(FORMAT_MODULES)
+
+
+def register_format(name: str, module: str) -> None:
+    """Make ``--format NAME`` (and detection, tried after the built-in formats) use ``module``,
+    a dotted import path to a module that follows the contract above. Imported now, so that a
+    module that does not follow it is refused here rather than halfway through a conversion."""
+    key = str(name).lower()
+    if key in FORMAT_MODULES and FORMAT_MODULES[key] != module:
+        raise ConfigError(f"register_format: format '{key}' is already registered (module {FORMAT_MODULES[key]})")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise ConfigError(f"register_format: field 'module' {module!r} cannot be imported ({exc})") from None
+    missing = [f for f in REQUIRED_FUNCTIONS if not callable(getattr(mod, f, None))]
+    if missing:
+        raise ConfigError(f"register_format: module {module!r} lacks {', '.join(missing)} (see xionet_sim.data.formats)")
+    FORMAT_MODULES[key] = module
 
 
 def get_format(name: str) -> ModuleType:
@@ -51,7 +71,7 @@ def get_format(name: str) -> ModuleType:
     key = str(name).lower()
     if key not in FORMAT_MODULES:
         raise ConfigError(f"unknown dataset format {name!r}; known formats: {', '.join(FORMAT_MODULES)}")
-    return importlib.import_module(f"{__name__}.{FORMAT_MODULES[key]}")
+    return importlib.import_module(FORMAT_MODULES[key], __name__)
 
 
 class _LazyFormats(dict):
