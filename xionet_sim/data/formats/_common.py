@@ -170,6 +170,18 @@ def atomic_dir(out_dir: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
+def read_with_splits(units, read_one, splits: dict[str, str]) -> list:
+    """``read_one(unit)`` for every unit, each sequence marked with the split its dataset's own
+    list declares (RoNIN's and TLIO's train/val/test lists), where it declares one."""
+    out = []
+    for unit in units:
+        seq = read_one(unit)
+        if seq.name in splits:
+            seq.meta["split"] = splits[seq.name]
+        out.append(seq)
+    return out
+
+
 def sequence_name(path: Path) -> str:
     """A store-safe sequence name from a folder name (no path separators or spaces)."""
     name = Path(path).name

@@ -58,7 +58,7 @@ from ..._numba import njit
 from ...errors import DataFormatError, SequenceError
 from ..sequence import ImuSequence, validate
 from ..store import write_json_atomic
-from ._common import atomic_dir, check_finite, check_increasing, check_shape, check_unit_quaternions
+from ._common import atomic_dir, check_finite, check_increasing, check_shape, check_unit_quaternions, read_with_splits
 from .reading import Survey
 
 NAME = "ronin"
@@ -133,13 +133,7 @@ def read(path, use_start_frame: bool = True, **options) -> list[ImuSequence]:
     path = Path(path)
     units = sequences(path)
     splits = _splits(path if path.is_dir() and not _is_sequence_dir(path) else path.parent)
-    out = []
-    for seq_dir in units:
-        seq = read_sequence(seq_dir, use_start_frame=use_start_frame)
-        if seq.name in splits:
-            seq.meta["split"] = splits[seq.name]
-        out.append(seq)
-    return out
+    return read_with_splits(units, lambda unit: read_sequence(unit, use_start_frame=use_start_frame), splits)
 
 
 def _load_info(path: Path) -> dict:

@@ -50,7 +50,7 @@ from ... import frames
 from ...errors import DataFormatError, SequenceError
 from ..sequence import ImuSequence, validate
 from ..store import write_json_atomic
-from ._common import atomic_dir, check_finite, check_increasing, check_unit_quaternions
+from ._common import atomic_dir, check_finite, check_increasing, check_unit_quaternions, read_with_splits
 from .reading import FAILED, Skipped, Survey
 
 NAME = "tlio"
@@ -135,14 +135,7 @@ def read(path, platform: str = "pedestrian", **options) -> list[ImuSequence]:
     path = Path(path)
     units = sequences(path)
     root = path if not (path / NPY).is_file() else path.parent
-    splits = _read_lists(root)
-    out = []
-    for seq_dir in units:
-        seq = read_sequence(seq_dir, platform=platform)
-        if seq.name in splits:
-            seq.meta["split"] = splits[seq.name]
-        out.append(seq)
-    return out
+    return read_with_splits(units, lambda unit: read_sequence(unit, platform=platform), _read_lists(root))
 
 
 def _read_description(path: Path) -> dict:
