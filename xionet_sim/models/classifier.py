@@ -17,6 +17,7 @@ from torch import nn
 
 from ..errors import ModelError
 from . import registry
+from .init import KAIMING_FAN_IN_RELU, init_weights_
 
 
 class PlatformClassifier(nn.Module):
@@ -45,14 +46,7 @@ class PlatformClassifier(nn.Module):
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        for m in self.modules():
-            if isinstance(m, (nn.Conv1d, nn.Linear)):
-                nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
-                if m.bias is not None:
-                    nn.init.zeros_(m.bias)
-            elif isinstance(m, nn.BatchNorm1d):
-                nn.init.ones_(m.weight)
-                nn.init.zeros_(m.bias)
+        init_weights_(self, conv=KAIMING_FAN_IN_RELU, linear=KAIMING_FAN_IN_RELU)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.fc(self.drop(self.pool(self.features(x)).flatten(1)))

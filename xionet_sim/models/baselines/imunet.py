@@ -26,9 +26,11 @@ mean 2-D velocity); none has a covariance head.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 from torch import nn
 
+from ..init import NORMAL_0_01, init_weights_
 from ..registry import register
 from .common import IN_CHANNELS, OUT_DIM, WINDOW, conv_out_len
 
@@ -39,19 +41,13 @@ def _make_divisible(c: float, divisor: int = 8) -> int:
     return out + divisor if out < 0.9 * c else out
 
 
+_KAIMING_FAN_OUT = partial(nn.init.kaiming_normal_, mode="fan_out")
+"""torchvision's mobile networks' convolutions (torch's default gain, sqrt(2) as ReLU's)."""
+
+
 def _init_mobile_(module: nn.Module) -> None:
     """Kaiming-normal convs, unit BN, N(0, 0.01) linear (torchvision's mobile-network initialisation)."""
-    for m in module.modules():
-        if isinstance(m, nn.Conv1d):
-            nn.init.kaiming_normal_(m.weight, mode="fan_out")
-            if m.bias is not None:
-                nn.init.zeros_(m.bias)
-        elif isinstance(m, nn.BatchNorm1d):
-            nn.init.ones_(m.weight)
-            nn.init.zeros_(m.bias)
-        elif isinstance(m, nn.Linear):
-            nn.init.normal_(m.weight, 0.0, 0.01)
-            nn.init.zeros_(m.bias)
+    init_weights_(module, conv=_KAIMING_FAN_OUT, linear=NORMAL_0_01)
 
 
 def conv_bn_act(in_ch: int, out_ch: int, kernel: int, stride: int = 1, groups: int = 1,

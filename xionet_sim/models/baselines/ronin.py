@@ -19,6 +19,7 @@ from __future__ import annotations
 from torch import nn
 from torch.nn.utils.parametrizations import weight_norm
 
+from ..init import KAIMING_FAN_OUT_RELU, NORMAL_0_01, init_weights_
 from ..registry import register
 from .common import IN_CHANNELS, OUT_DIM, WINDOW, conv_out_len, velocity_to_displacement
 
@@ -97,15 +98,7 @@ class FCHead(nn.Module):
 
 def init_resnet_(module: nn.Module) -> None:
     """RoNIN/TLIO initialisation: Kaiming-normal (fan-out) convs, unit BN, N(0, 0.01) linear layers."""
-    for m in module.modules():
-        if isinstance(m, nn.Conv1d):
-            nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-        elif isinstance(m, nn.BatchNorm1d):
-            nn.init.ones_(m.weight)
-            nn.init.zeros_(m.bias)
-        elif isinstance(m, nn.Linear):
-            nn.init.normal_(m.weight, 0.0, 0.01)
-            nn.init.zeros_(m.bias)
+    init_weights_(module, conv=KAIMING_FAN_OUT_RELU, linear=NORMAL_0_01)
 
 
 class RoninResNet(nn.Module):
