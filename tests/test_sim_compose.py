@@ -14,7 +14,7 @@ import pytest
 
 from xionet_sim.sim import humanoid, pedestrian, quadruped
 from xionet_sim.sim.mjspec import compile_spec
-from xionet_sim.sim.robots import ASSETS, SceneParams, compose, get_robot, load_model
+from xionet_sim.sim.robots import ASSETS, CONTACT_TIMECONST_S, SceneParams, compose, get_robot, load_model
 
 MOUNT_SENSORS = ("accel", "gyro", "pos", "quat", "linvel")
 PHONE_SENSORS = ("acc", "gyro", "pos", "quat", "vel", "angvel")
@@ -89,7 +89,7 @@ GO2_SCENE_XML = """
   <worldbody>
     <light pos="0 0 4" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="0" conaffinity="1" priority="1"
-          friction="{friction} 0.02 0.01" quat="{quat}"/>
+          friction="{friction} 0.02 0.01" quat="{quat}" solref="{solref} 1"/>
   </worldbody>
   <sensor>
     <accelerometer name="imu_accel" site="imu"/>
@@ -117,7 +117,8 @@ def go2_on_slope_from_xml(slope_rad: float, friction: float) -> mujoco.MjModel:
     robot = (ASSETS / "go2.xml").read_text()
     robot = robot.replace('<freejoint name="root"/>', '<freejoint name="root"/>' + GO2_INSTRUMENT_SITES, 1)
     quat = f"{math.cos(slope_rad / 2):.12g} 0 {math.sin(-slope_rad / 2):.12g} 0"
-    return mujoco.MjModel.from_xml_string(GO2_SCENE_XML.format(friction=friction, quat=quat), {"robot.xml": robot.encode()})
+    xml = GO2_SCENE_XML.format(friction=friction, quat=quat, solref=CONTACT_TIMECONST_S)
+    return mujoco.MjModel.from_xml_string(xml, {"robot.xml": robot.encode()})
 
 
 def test_composed_quadruped_equals_a_hand_written_mjcf_scene_and_steps_the_same():
@@ -199,20 +200,22 @@ def test_humanoid_phones_equal_hand_written_mjcf_phones():
     np.testing.assert_array_equal(replay, np.array(reference))
 
 
-# ---- values recorded with the MJCF-include composition (commit 36a28b9) ------------------------
+# ---- values recorded with the MJCF-include composition (commit 36a28b9), re-recorded since ---------
 
 RECORDED = {
+    # re-recorded for issue 15 item 4 (ground contact time constant 0.008 s instead of MuJoCo's
+    # 0.02 s, swings that land at a randomised speed): the seeded motion is a different one
     ("go2", "slope", "phone", 11): {
-        "accel_sum": [20.777719071969635, -251.15173524547387, 1962.012261010731],
-        "gyro_sum": [1.5238302578825025, -3.213003692656397, 73.36467825097374],
-        "gt_p_last": [0.2218429044701535, 0.0730173773304427, 0.3666724839597042],
-        "gt_q_last": [0.5646508902710502, 0.0007489063649565968, -0.008172321868595777, 0.8252890550653408],
+        "accel_sum": [35.82277473391185, -243.28028096955657, 1971.4982155375146],
+        "gyro_sum": [2.581538465873722, -2.089503433335129, 70.72629041932971],
+        "gt_p_last": [0.2358867437035407, 0.07248319940873182, 0.3706475250421547],
+        "gt_q_last": [0.5700066080761064, 0.0013145335288207716, -0.004353492508129291, 0.821627522575866],
     },
     ("go2", "rough", "imu", 12): {
-        "accel_sum": [66.8261849157298, -46.31319744781092, 1968.126158411877],
-        "gyro_sum": [6.200752489533754, -1.6988518572425588, 0.1842712294152278],
-        "gt_p_last": [0.30146602094811153, 0.001821090270888631, 0.35850238612308244],
-        "gt_q_last": [0.9997138270960307, 0.007606731337736594, 0.022678320185664232, -0.00030877972656968416],
+        "accel_sum": [53.169872519253964, -54.23194350804254, 1964.2780623032909],
+        "gyro_sum": [5.281621630942446, -2.854084530919852, 2.482745134262931],
+        "gt_p_last": [0.2962199654993899, 0.003898606540819515, 0.3599830247256567],
+        "gt_q_last": [0.9997754996766768, 0.005723908146482026, 0.019653103075790327, 0.005471988786019373],
     },
 }
 RECORDED_PEDESTRIAN = {

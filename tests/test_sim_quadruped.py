@@ -358,3 +358,32 @@ def test_sequence_carries_an_onboard_attitude_estimate():
     tilt_err = np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", R_dev[:, 2], R_gt[:, 2]), -1, 1)))
     assert tilt_err.max() < 5.0
     assert np.abs(seq.device_q - seq.gt_q).max() > 1e-6
+
+
+@pytest.mark.parametrize("speed", [0.0, 0.4])
+def test_a_swing_foot_lands_at_the_planned_touchdown_speed(speed):
+    """The swing target's vertical velocity at the end of the swing is -touchdown_speed_mps
+    (0: the foot is put down at rest), whatever the clearance and the step."""
+    from xionet_sim.sim import gait
+
+    sim = Simulator.build("go2", SceneParams("flat"), gait.ControllerParams(touchdown_speed_mps=speed))
+    sim.reset()
+    c, phys = sim.controller, sim.phys
+    duty, period, clearance = 0.5, c.period, 0.08
+    t_swing = period * (1.0 - duty)
+
+    def target_z(phase: float) -> float:
+        tg, lift = c.nominal.copy(), c.nominal.copy()
+        lift[0, 2] += 0.01  # the swing started a little above the landing height
+        ctrl = np.zeros_like(phys.data.ctrl)
+        gait._legs.py_func((False, True, True, False), (phase, 0.0, 0.0, 0.0), tg, lift, c.nominal, c.hips, c.abd,
+                           c.knee, phys.actuator_kp(), ctrl, phys.actuator_ids, 0.4, 0.0, 0.0, 0.005, 0.1, c.height,
+                           0.0, 0.0, 0.5 * duty * period, 0.0, 0.0, duty, clearance, speed * t_swing,
+                           sim.spec.thigh_length, sim.spec.calf_length, 0.0, 0.0, 1.0, 0.0)
+        return float(tg[0, 2])
+
+    eps = 1e-4
+    v_end = (target_z(1.0) - target_z(1.0 - eps)) / (eps * period)
+    assert v_end == pytest.approx(-speed, abs=0.01)
+    assert target_z(1.0) == pytest.approx(-c.height, abs=1e-12)  # it lands on the height plane
+    assert target_z(duty + 0.5 * (1 - duty)) > -c.height + 0.9 * clearance  # and clears the ground mid-swing

@@ -1,4 +1,5 @@
-"""``xionet-sim realism``: simulated vs real pedestrian IMU, per carrying mode.
+"""``xionet-sim realism``: simulated vs real IMU, per carrying mode (pedestrians) or for a
+legged robot's trunk IMU (``--platform quadruped``).
 
 Reads the real recordings with the project's Tyrex reader, simulates the same carrying modes
 (the Tyrex-like "room" scenario: loops with frequent turns in a small area) with the IMU preset
@@ -9,6 +10,10 @@ with all phones pooled and, where a mode was recorded with several phone models,
 as well (each simulated with that phone's preset). The report states the limits it checks
 (``limits``). Exit status 0 whether or not the targets are met (the table says which are), 1
 under ``--strict`` when a mode fails; 2 on a user error.
+
+``--platform quadruped`` reads ``--real`` as any dataset the readers detect (a Go2-style CSV
+log, ...) or a dataset store, simulates ``--sequences`` trots of ``--robot`` (or reads the
+generated store ``--sim``) and compares the figures of :mod:`xionet_sim.eval.quadruped_realism`.
 """
 
 from __future__ import annotations
@@ -23,23 +28,36 @@ from ..eval import realism
 
 MAX_DURATION_S = 120.0
 DEFAULT_PEOPLE = 2
+DEFAULT_ROBOT_SEQUENCES = 4
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("realism", help="compare simulated and real pedestrian IMU per carrying mode",
                               description="Step frequency, |accel| and |gyro| distributions and band powers of simulated "
                                           "vs real phone IMU, per carrying mode (real data via the Tyrex reader).")
-    p.add_argument("--real", type=Path, required=True, help="root of a Tyrex-layout dataset (folder holding datasets/)")
+    p.add_argument("--real", type=Path, required=True,
+                   help="pedestrian: root of a Tyrex-layout dataset (folder holding datasets/); quadruped: a dataset "
+                        "the readers detect (e.g. Go2-style CSV) or a dataset store")
+    p.add_argument("--platform", choices=("pedestrian", "quadruped"), default="pedestrian",
+                   help="what is compared (default %(default)s)")
     p.add_argument("--out", type=Path, default=Path("runs/realism"), help="output folder (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the simulated people (default %(default)s)")
     p.add_argument("--duration", type=float, default=None,
                    help=f"seconds simulated per person (default: the real recordings' mean duration, at most {MAX_DURATION_S:.0f} s)")
     p.add_argument("--people", type=int, default=DEFAULT_PEOPLE, help="simulated people per mode (default %(default)s)")
     p.add_argument("--imu", default="auto", help="IMU preset for the simulation, or 'auto' to match the real phone")
-    p.add_argument("--scenario", default="room", help="pedestrian scenario (default %(default)s)")
+    p.add_argument("--scenario", default=None,
+                   help="simulated scenario (default: 'room' for pedestrians, 'forward' for a quadruped)")
     p.add_argument("--json", type=Path, default=None, help="also write the JSON report to this path")
     p.add_argument("--strict", action="store_true", help="exit 1 unless every compared mode passes (an acceptance test)")
     p.add_argument("--modes", default=None, help="comma-separated carrying modes to compare (default: every mode of the real set)")
+    q = p.add_argument_group("quadruped")
+    q.add_argument("--robot", default="go2", help="simulated robot (default %(default)s)")
+    q.add_argument("--sim", type=Path, default=None, help="a generated dataset store to compare instead of simulating")
+    q.add_argument("--sequences", type=int, default=DEFAULT_ROBOT_SEQUENCES,
+                   help="simulated sequences (default %(default)s)")
+    q.add_argument("--gait", default="trot", help="simulated gait (default %(default)s)")
+    q.add_argument("--terrain", default="flat", help="simulated terrain (default %(default)s: a hard floor)")
     p.set_defaults(func=handler)
 
 
@@ -173,8 +191,82 @@ def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None
     return report
 
 
+def _read_any(path: Path, progress) -> list:
+    """The sequences of a dataset store, or of a dataset in any format the readers detect
+    (every unreadable recording reported and skipped)."""
+    from ..data import formats
+    from ..data.store import DatasetStore
+
+    if not Path(path).exists():
+        raise DataFormatError(path, None, "no such file or folder")
+    if DatasetStore.is_store(path):
+        store = DatasetStore(path)
+        return [store.load(n) for n in store.names()]
+    fmt = formats.detect_format(path)
+    if fmt is None:
+        raise DataFormatError(path, None, f"neither a dataset store nor a dataset of a known format ({', '.join(formats.names())})")
+    read = formats.read_dataset(formats.get_format(fmt), path)
+    for item in read.skipped:
+        progress(f"realism: {item.line()}")
+    return list(read.sequences)
+
+
+def run_quadruped(real_path: Path, out: Path, robot: str = "go2", sim_store: Path | None = None,
+                  sequences: int = DEFAULT_ROBOT_SEQUENCES, duration: float | None = None, seed: int = 0,
+                  imu: str = "auto", gait: str = "trot", terrain: str = "flat", scenario: str = "forward",
+                  progress=print, json_path: Path | None = None) -> dict:
+    """Compare a legged robot's trunk IMU, real against simulated; write and return the report."""
+    from ..data.store import atomic_path, write_json_atomic
+    from ..eval import quadruped_realism as qr
+    from ..sim.generate import DEFAULT_IMU
+    from ..sim.quadruped import check_options, simulate_sequence
+
+    if sequences < 1:
+        raise ConfigError(f"--sequences: at least 1, got {sequences}")
+    if duration is not None and duration < 10.0:
+        raise ConfigError(f"--duration: at least 10 s are needed for the spectra, got {duration}")
+    real = _read_any(real_path, progress)
+    if not real:
+        raise DataFormatError(real_path, None, "no readable recording")
+    if sim_store is not None:
+        sims = _read_any(sim_store, progress)
+        protocol = {"sim_store": str(sim_store)}
+    else:
+        options = {"scenario": scenario, "gait": gait, "terrain": terrain}
+        check_options(robot, options)
+        preset = DEFAULT_IMU.get(robot, "mems") if imu == "auto" else imu
+        dur = duration or min(MAX_DURATION_S, float(np.mean([s.duration for s in real])))
+        sims = []
+        for i in range(sequences):
+            progress(f"realism: simulating {robot} {gait} on {terrain} ground ({preset}), {i + 1}/{sequences}")
+            sims.append(simulate_sequence(robot, dur, seed * 1000 + i, preset, options))
+        protocol = {"robot": robot, "imu": preset, "duration_s": dur, **options}
+    result = qr.compare(qr.quadruped_stats(real), qr.quadruped_stats(sims))
+    result["real_sequences"] = [s.name for s in real]
+    result["protocol"] = protocol
+    report = {"config": {"real": str(real_path), "platform": "quadruped", "seed": seed, "sequences": sequences},
+              "limits": qr.limits(), "quadruped": result, "all_passed": result["passed"]}
+    table = qr.format_table(result) + "\n" + realism.format_limits(report["limits"])
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "realism.json", report)
+    if json_path is not None:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(Path(json_path), report)
+    with atomic_path(out / "realism.txt") as tmp:
+        tmp.write_text(table + "\n")
+    print(table)
+    print(f"realism: {sum(result['checks'].values())}/{len(result['checks'])} quadruped figures pass")
+    return report
+
+
 def handler(args) -> int:
+    if args.platform == "quadruped":
+        report = run_quadruped(args.real, args.out, args.robot, args.sim, args.sequences, args.duration, args.seed,
+                               args.imu, args.gait, args.terrain,
+                               args.scenario or "forward", json_path=args.json)
+        return 1 if args.strict and not report["all_passed"] else 0
     modes = [m.strip() for m in args.modes.split(",") if m.strip()] if args.modes else None
-    report = run(args.real, args.out, args.seed, args.duration, args.people, args.imu, args.scenario,
+    report = run(args.real, args.out, args.seed, args.duration, args.people, args.imu, args.scenario or "room",
                  modes=modes, json_path=args.json)
     return 1 if args.strict and not report["all_passed"] else 0

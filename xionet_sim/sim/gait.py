@@ -55,9 +55,9 @@ GAITS = {
 tick) of the command limits and rate limits, 3 each; then single entries, then the 4 leg phase
 offsets."""
 (P_TAU, P_KI, P_IMAX, P_IDLE_DELAY, P_HEIGHT_TAU, P_RAIBERT, P_LEVEL_GAIN, P_LEVEL_LIM, P_LOAD_FF, P_WEIGHT, P_DUTY,
- P_PERIOD, P_SWING, P_HEIGHT, P_L1, P_L2) = range(9, 25)
-P_OFFSETS = 25
-P_SIZE = 29
+ P_PERIOD, P_SWING, P_HEIGHT, P_L1, P_L2, P_TOUCHDOWN) = range(9, 26)
+P_OFFSETS = 26
+P_SIZE = 30
 
 
 def command_limits(gait_defaults: GaitDefaults, gait: str = "trot") -> CommandLimits:
@@ -75,6 +75,10 @@ class ControllerParams:
         gait: one of :data:`GAITS`.
         period_s: gait cycle period; ``None`` takes the robot's default for the gait.
         swing_height_m: foot clearance at mid-swing; ``None`` takes the robot's default.
+        touchdown_speed_mps: downward speed of the planned swing at its end, m/s. A swing
+            that ends at rest puts the foot down without an impact; real trotting controllers
+            (and their position servos' lag) land it at a few tenths of a metre per second,
+            and the impact is most of what a trunk IMU sees above 10 Hz.
         raibert_gain: foothold correction per m/s of velocity error, s.
         velocity_ki: integral gain on the velocity error, 1/s.
         velocity_i_max: clamp of the integral term, m/s (and rad/s for yaw).
@@ -94,6 +98,7 @@ class ControllerParams:
     gait: str = "trot"
     period_s: float | None = None
     swing_height_m: float | None = None
+    touchdown_speed_mps: float = 0.3
     raibert_gain: float = 0.04
     velocity_ki: float = 1.0
     velocity_i_max: float = 0.2
@@ -173,7 +178,8 @@ class GaitController:
                              (P_LEVEL_LIM, math.tan(p.level_max_rad)), (P_LOAD_FF, float(p.load_feedforward)),
                              (P_WEIGHT, spec.mass * 9.81), (P_DUTY, duty), (P_PERIOD, self.period),
                              (P_SWING, p.swing_height_m or g.swing_height_m), (P_HEIGHT, self.height),
-                             (P_L1, spec.thigh_length), (P_L2, spec.calf_length)):
+                             (P_L1, spec.thigh_length), (P_L2, spec.calf_length),
+                             (P_TOUCHDOWN, p.touchdown_speed_mps)):
             par[index] = value
         self._par = par
         self.reset()
@@ -309,12 +315,13 @@ def _tick(target, dt, par, clock, command, vf, integ, level, in_stance, tg, lift
     level[0] = min(max(level[0] + par[P_LEVEL_GAIN] * r20 * dt, -lim), lim)
     level[1] = min(max(level[1] + par[P_LEVEL_GAIN] * r21 * dt, -lim), lim)
     _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, par[P_HEIGHT],
-          level[0], level[1], half, rx, ry, duty, par[P_SWING], par[P_L1], par[P_L2], r20, r21, r22, load)
+          level[0], level[1], half, rx, ry, duty, par[P_SWING], par[P_TOUCHDOWN] * par[P_PERIOD] * (1.0 - duty),
+          par[P_L1], par[P_L2], r20, r21, r22, load)
 
 
 @njit(cache=True)
 def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, h, lv0, lv1, half,
-          rx, ry, duty, swing_height, l1, l2, r20, r21, r22, load):
+          rx, ry, duty, swing_height, touchdown, l1, l2, r20, r21, r22, load):
     """The per-leg part of :func:`_tick`: move each foot target (stance feet
     at ``-(v + omega x r)``, lowered onto the levelled height plane; swing feet along a smooth
     step towards the Raibert foothold), solve its IK, offset stance legs by the load
@@ -336,6 +343,8 @@ def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, v
             y = ly + (fy - ly) * b
             z_end = -h + lv0 * fx + lv1 * fy
             z = lz + (z_end - lz) * b + swing_height * 0.5 * (1.0 - math.cos(2.0 * math.pi * si))
+            # + touchdown * s^2 (1 - s): zero at both ends, slope -touchdown / T_swing at s = 1
+            z += touchdown * si * si * (1.0 - si)
         tg[i, 0], tg[i, 1], tg[i, 2] = x, y, z
         q1, q2, q3 = _leg_ik_scalar(x - hips[i, 0], y - hips[i, 1], z - hips[i, 2], abd[i], knee[i], l1, l2)
         if stance[i] and load != 0.0:

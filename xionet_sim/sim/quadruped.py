@@ -74,6 +74,9 @@ IMU_LEVER_MAX_M = 0.005
 """Largest offset of the IMU from its nominal site per axis, m, uniform."""
 PERIOD_SCALE_RANGE = (0.9, 1.1)
 """Relative change of the gait period, uniform."""
+TOUCHDOWN_SPEED_RANGE_MPS = (0.15, 0.45)
+"""Planned downward speed of a swing foot at touchdown, m/s (``ControllerParams``): how hard
+controllers put their feet down differs from one to the next."""
 WALK_PROBABILITY = 0.2
 """Probability of the 4-beat walk when the gait is drawn (never on slopes)."""
 PAYLOAD_SIDE_M = 0.05
@@ -258,6 +261,7 @@ class Randomization:
         imu_lever_m: offset of the actual IMU from the nominal mount site (site frame).
         kp_scale: relative change of every joint servo's stiffness and damping.
         period_scale: relative change of the gait period.
+        touchdown_speed_mps: the swing's planned downward speed at touchdown.
         gait: the gait of the episode.
     """
 
@@ -272,6 +276,7 @@ class Randomization:
     imu_lever_m: tuple = (0.0, 0.0, 0.0)
     kp_scale: float = 1.0
     period_scale: float = 1.0
+    touchdown_speed_mps: float = ControllerParams.touchdown_speed_mps
     gait: str = "trot"
 
 
@@ -299,6 +304,7 @@ def draw_randomization(spec: RobotSpec, rng: np.random.Generator, terrain: str =
         imu_lever_m=tuple(float(v) for v in rng.uniform(-IMU_LEVER_MAX_M, IMU_LEVER_MAX_M, 3)),
         kp_scale=float(rng.uniform(*spec.kp_scale_range)),
         period_scale=float(rng.uniform(*PERIOD_SCALE_RANGE)),
+        touchdown_speed_mps=float(rng.uniform(*TOUCHDOWN_SPEED_RANGE_MPS)),
         gait=gait,
     )
 
@@ -374,7 +380,8 @@ def build_episode(spec: RobotSpec, rnd: Randomization, mount: str) -> Simulator:
     """The simulator of one episode, not yet reset: the scene and gait (period scaled by
     ``rnd.period_scale``) of ``rnd``, with its payload, servo gains and IMU mounting applied."""
     scene = SceneParams(rnd.terrain, rnd.friction, max(rnd.roughness_m, 1e-4), rnd.slope_rad, rnd.terrain_seed)
-    params = ControllerParams(gait=rnd.gait, period_s=spec.gait.period_for(rnd.gait) * rnd.period_scale)
+    params = ControllerParams(gait=rnd.gait, period_s=spec.gait.period_for(rnd.gait) * rnd.period_scale,
+                              touchdown_speed_mps=rnd.touchdown_speed_mps)
     sim = Simulator.build(spec, scene, params)
     apply_randomization(sim, rnd, mount)
     return sim

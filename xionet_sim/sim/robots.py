@@ -46,6 +46,13 @@ MOUNT_SENSORS = (("accel", _SENS.mjSENS_ACCELEROMETER), ("gyro", _SENS.mjSENS_GY
 """Sensors on every IMU mount site, ``<mount>_<suffix>``, in ``sensordata`` order."""
 TRUNK_SENSORS = (("trunk_pos", _SENS.mjSENS_FRAMEPOS), ("trunk_quat", _SENS.mjSENS_FRAMEQUAT))
 
+CONTACT_TIMECONST_S = 0.008
+"""Time constant of the feet's contact with the ground (MuJoCo ``solref``, critically damped), s.
+MuJoCo's default 0.02 s lets a landing foot sink and settle over ~0.1 s, a gym mat: the trunk
+then feels no impact, and a simulated Go2 trot had 14 % of its |accel| power in 20-50 Hz
+against 23 % for a real Go1 on a hard floor. A rubber foot on a hard floor settles within a few
+hundredths of a second; 8 ms gives ~22 %. The ground geoms carry ``priority``, so their solref
+is the contact's."""
 ROUGH_CELL_M = 0.1
 """Height-field resolution of scene_rough.xml (40 m over 401 samples), m."""
 ROUGH_BORDER_M = 2.0
@@ -272,6 +279,7 @@ def ground_spec(scene: SceneParams) -> mujoco.MjSpec:
     ground = mujoco.MjSpec.from_file(str(SCENE_FILES[scene.terrain]))
     for geom in ground.geoms:  # "floor", and the rough scene's "terrain"
         geom.friction = [scene.friction, *geom.friction[1:]]
+        geom.solref = [CONTACT_TIMECONST_S, 1.0]
     if scene.terrain == "slope":
         ground.geom("floor").quat = slope_quat(scene.slope_rad)
     return ground
