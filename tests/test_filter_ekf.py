@@ -176,7 +176,7 @@ def test_block_covariance_propagation_equals_per_sample_propagation():
     for f in (a, b):  # an update first, so that the first-estimates correction is non-zero
         h, _, _ = f.measurement_model(0, 200)
         assert f.update(0, 200, h + [0.05, -0.03, 0.02], np.eye(3) * 1e-3).status == "accepted"
-        assert np.linalg.norm(f.v - f._v_prior) > 1e-3
+        assert np.linalg.norm(f.v - f.v_prior) > 1e-3
     a.propagate(gyro, accel, dt)
     b.propagate(gyro, accel, dt, per_sample=True)
     np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-12 * np.abs(b.P).max())
@@ -196,7 +196,7 @@ def test_first_estimates_keep_the_heading_direction_unobservable_in_propagation(
         f.config = EkfConfig(first_estimates=fej)
         h, _, _ = f.measurement_model(0, 200)
         f.update(0, 200, h + [0.3, -0.2, 0.1], np.eye(3) * 1e-3)
-        n_before = np.concatenate([ez, np.cross(ez, f._v_prior), np.cross(ez, f._p_prior), np.zeros(6)])
+        n_before = np.concatenate([ez, np.cross(ez, f.v_prior), np.cross(ez, f.p_prior), np.zeros(6)])
         P0 = f.P.copy()
         f.P[:] = 0.0
         f.P[:15, :15] = np.outer(n_before, n_before)  # propagate the null vector as a covariance

@@ -85,7 +85,8 @@ import numpy as np
 
 from .. import frames
 from ..errors import ConfigError, FilterError
-from . import kernels, so3
+from . import kernels, so3, state
+from .state import SIGMA_INDEX
 
 EVOLVING_DIM = 15
 """Error-state size of the evolving state [dtheta, dv, dp, db_g, db_a]."""
@@ -108,7 +109,6 @@ the products is ~1e-16 per step, so this is hygiene, not accuracy)."""
 _EYE15 = np.eye(EVOLVING_DIM)
 _EYE3 = np.eye(3)
 _POWERS = np.arange(1, 5)
-_SIGMA_INDEX = np.r_[0:3, 6:15]
 _CLONED = np.r_[0:3, 6:9]
 """Evolving error-state indices a clone copies: dtheta and dp."""
 
@@ -338,6 +338,20 @@ def displacement_model(R_i: np.ndarray, p_i: np.ndarray, p_j: np.ndarray) -> tup
     return np.array([h0, h1, dz]), H
 
 
+class _View:
+    """A named view of one of :class:`CloningEkf`'s state arrays (``index`` into the array held
+    in attribute ``array``); assignment writes into it, so the state stays in its arrays."""
+
+    def __init__(self, array: str, index, doc: str):
+        self.array, self.index, self.__doc__ = array, index, doc
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else getattr(obj, self.array)[self.index]
+
+    def __set__(self, obj, value) -> None:
+        getattr(obj, self.array)[self.index] = value
+
+
 class CloningEkf:
     """The filter. Drive it with :meth:`propagate`, :meth:`clone` and :meth:`update` (the
     runner in :mod:`xionet_sim.filter.runner` does this on a sample grid).
@@ -351,34 +365,68 @@ class CloningEkf:
 
     def __init__(self, config: EkfConfig, R, v, p, b_g=None, b_a=None):
         self.config = config
-        self.R = np.array(R, dtype=float).reshape(3, 3)
-        self.v = np.array(v, dtype=float).reshape(3)
-        self.p = np.array(p, dtype=float).reshape(3)
-        self.b_g = np.zeros(3) if b_g is None else np.array(b_g, dtype=float).reshape(3)
-        self.b_a = np.zeros(3) if b_a is None else np.array(b_a, dtype=float).reshape(3)
-        self.g = np.array([0.0, 0.0, -config.gravity])
         k = config.n_clones
-        self._clone_every, self._n_slots = int(config.clone_every), k  # the covariance layout, fixed here
-        self.clone_R = np.tile(np.eye(3), (k, 1, 1))
-        self.clone_p = np.zeros((k, 3))
-        self.clone_index = np.full(k, -1, dtype=np.int64)
-        self.clone_R_fe = self.clone_R.copy()  # first estimates (at cloning time)
-        self.clone_p_fe = self.clone_p.copy()
-        self._q_template = self._noise_template(config).reshape(4, -1)
-        self._v_prior = self.v.copy()  # propagated (pre-update) estimates at the last block end
-        self._p_prior = self.p.copy()
         self.dim = EVOLVING_DIM + CLONE_DIM * k
-        self.P = np.zeros((self.dim, self.dim))
+        R = np.array(R, dtype=float).reshape(3, 3)
+        v, p = np.array(v, dtype=float).reshape(3), np.array(p, dtype=float).reshape(3)
+        b_g = np.zeros(3) if b_g is None else np.array(b_g, dtype=float).reshape(3)
+        b_a = np.zeros(3) if b_a is None else np.array(b_a, dtype=float).reshape(3)
+        # the whole mutable state, four arrays (state.py); the attributes below are views of it
+        self._state = state.new_state(R, v, p, b_g, b_a, k, self.dim)
+        self._nominal, _, self._clones, self._counters = self._state
+        self.g = np.array([0.0, 0.0, -config.gravity])
+        self._clone_every, self._n_slots = int(config.clone_every), k  # the covariance layout, fixed here
+        self.clone_index = np.full(k, -1, dtype=np.int64)
+        self._q_template = self._noise_template(config).reshape(4, -1)
         c = config
         tilt, yaw = np.deg2rad(c.init_sigma_tilt_deg), np.deg2rad(c.init_sigma_yaw_deg)
         sig = np.concatenate([[tilt, tilt, yaw], np.full(3, c.init_sigma_velocity), np.full(3, c.init_sigma_position),
                               np.full(3, c.init_sigma_gyro_bias), np.full(3, c.init_sigma_accel_bias)])
         self.P[:EVOLVING_DIM, :EVOLVING_DIM] = np.diag(sig**2)
-        self.stats = FilterStats()
-        self._gated_run = 0  # consecutive gated updates (see EkfConfig.max_gated_in_a_row)
+        self._stats = FilterStats()
         self._blocks = 0
         self._cols = EVOLVING_DIM + CLONE_DIM * np.arange(k)[:, None] + np.arange(CLONE_DIM)
         self._log_row = np.empty((1, kernels.LOG_WIDTH))  # update()'s row for the compiled kernel
+        self._model, self._model_of = None, None
+
+    # ---- the state, as named views of its arrays ---------------------------------------------
+
+    R = _View("_nominal", state.R, "attitude, world from sensor (3, 3)")
+    v = _View("_nominal", state.V, "world velocity (3,)")
+    p = _View("_nominal", state.P, "world position (3,)")
+    b_g = _View("_nominal", state.BG, "gyro bias (3,)")
+    b_a = _View("_nominal", state.BA, "accel bias (3,)")
+    v_prior = _View("_nominal", state.V_PRIOR, "velocity as propagated to the last block end, before any update "
+                    "(the first estimate of the next step's Jacobian)")
+    p_prior = _View("_nominal", state.P_PRIOR, "position as propagated to the last block end, before any update")
+    clone_R = _View("_clones", (slice(None), state.CLONE_R), "clone attitudes (k, 3, 3)")
+    clone_p = _View("_clones", (slice(None), state.CLONE_P), "clone positions (k, 3)")
+    clone_R_fe = _View("_clones", (slice(None), state.CLONE_R_FE), "clone attitudes when cloned (first estimates)")
+    clone_p_fe = _View("_clones", (slice(None), state.CLONE_P_FE), "clone positions when cloned (first estimates)")
+
+    @property
+    def P(self) -> np.ndarray:
+        """The covariance of the error state (``dim`` x ``dim``)."""
+        return self._state[1]
+
+    @P.setter
+    def P(self, value) -> None:
+        self._state[1][...] = value
+
+    @property
+    def stats(self) -> FilterStats:
+        """What happened to the measurements so far (the outcome counts read from the state)."""
+        st, n = self._stats, self._counters
+        st.accepted, st.rejected_gating = int(n[state.N_ACCEPTED]), int(n[state.N_GATED])
+        st.rejected_invalid, st.forced = int(n[state.N_INVALID]), int(n[state.N_FORCED])
+        return st
+
+    @property
+    def counters(self) -> np.ndarray:
+        """The outcome counters (``state.N_*``, a read-only view): what a compiled call changed."""
+        view = self._counters.view()
+        view.flags.writeable = False
+        return view
 
     # ---- propagation -----------------------------------------------------------------------
 
@@ -443,8 +491,8 @@ class CloningEkf:
         if self.config.first_estimates:
             # linearise the first step at the pre-update estimate: the heading columns become
             # -[v_{k+1} - v_{k|k-1} - g dt]x and -[p_{k+1} - p_{k|k-1} - v_{k|k-1} dt - g dt^2/2]x
-            dv = self.v - self._v_prior
-            dp = self.p - self._p_prior
+            dv = self.v - self.v_prior
+            dp = self.p - self.p_prior
             F[0, VEL, THETA] -= so3.skew(dv)
             F[0, POS, THETA] -= so3.skew(dp + dv * dt[0])
         P = self.P
@@ -463,32 +511,56 @@ class CloningEkf:
             P[:e, e:] = Pec
             P[e:, :e] = Pec.T
         self._blocks += 1
-        self.R = so3.project_to_so3(R_next[-1]) if self._blocks % REORTHONORMALISE_EVERY == 0 else R_next[-1].copy()
-        self.v = v_next[-1].copy()
-        self.p = p_next[-1].copy()
-        self._v_prior = self.v.copy()
-        self._p_prior = self.p.copy()
+        self.R = so3.project_to_so3(R_next[-1]) if self._blocks % REORTHONORMALISE_EVERY == 0 else R_next[-1]
+        self.v = v_next[-1]
+        self.p = p_next[-1]
+        self.v_prior = self.v
+        self.p_prior = self.p
         return R_next, v_next, p_next
 
     def _propagate_kernel(self, gyro, accel, dt):
         """:meth:`propagate` through the compiled block kernel (closed-form block transition)."""
         m = dt.shape[0]
         R_next, v_next, p_next = np.empty((m, 3, 3)), np.empty((m, 3)), np.empty((m, 3))
-        R, v, p = self.R.copy(), self.v.copy(), self.p.copy()
-        kernels.propagate_block(R, v, p, self.b_g, self.b_a, self._v_prior, self._p_prior,
-                                np.ascontiguousarray(gyro, dtype=float), np.ascontiguousarray(accel, dtype=float),
-                                np.ascontiguousarray(dt), self.g, self.kernel_noise(),
-                                bool(self.config.first_estimates), self.P, R_next, v_next, p_next)
-        self.R, self.v, self.p = R, v, p
+        drive = (np.ascontiguousarray(gyro, dtype=float), np.ascontiguousarray(accel, dtype=float),
+                 np.ascontiguousarray(dt))
+        kernels.propagate_block(self._nominal, self.P, self.kernel_model(), drive, (R_next, v_next, p_next))
         self.end_block()
-        self._v_prior = v.copy()
-        self._p_prior = p.copy()
+        self.v_prior = self.v
+        self.p_prior = self.p
         return R_next, v_next, p_next
 
-    def kernel_noise(self) -> np.ndarray:
-        """``(gyro_noise_var, accel_noise_var, gyro_bias_rw^2, accel_bias_rw^2)`` for the kernels."""
+    def kernel_model(self) -> tuple:
+        """The configuration as the kernels take it: ``(g, noise, fej, scale, max_gated)`` with
+        ``noise = (gyro_noise_var, accel_noise_var, gyro_bias_rw^2, accel_bias_rw^2)`` (formed
+        again when ``config`` is replaced)."""
         c = self.config
-        return np.array([c.gyro_noise_var, c.accel_noise_var, c.gyro_bias_rw**2, c.accel_bias_rw**2])
+        if self._model_of is not c:
+            noise = np.array([c.gyro_noise_var, c.accel_noise_var, c.gyro_bias_rw**2, c.accel_bias_rw**2])
+            self._model = (self.g, noise, bool(c.first_estimates), float(c.meas_cov_scale), int(c.max_gated_in_a_row))
+            self._model_of = c
+        return self._model
+
+    def fuse_and_run_block(self, bufs: tuple, pending: tuple, block: tuple) -> None:
+        """One block of the runner's compiled loop (:func:`.kernels.fuse_and_run_block`: the
+        ``pending`` measurement, then propagation, results, clone, variances and window), then
+        the block counted and the clone recorded. ``block = (k, a, m, slot, index, var_blk,
+        win_i, x, R_yaw)``: ``index`` the clone's sample; the kernel's ``record`` is chosen here."""
+        k, a, m, slot, index, var_blk, win_i, x, R_yaw = block
+        reproject = (self._blocks + 1) % REORTHONORMALISE_EVERY == 0
+        kernels.fuse_and_run_block(self._state, self.kernel_model(), bufs, pending,
+                                   (k, a, m, slot, not reproject, var_blk, win_i, x, R_yaw))
+        self.end_block()
+        if slot >= 0:
+            if reproject:  # the kernel cloned R before its projection: record the projected one
+                self.record_clone(index, slot)
+            else:
+                self.clone_index[slot] = index
+
+    def fuse(self, bufs: tuple, pending: tuple, at: int, var_row: int) -> int:
+        """:func:`.kernels.fuse` the ``pending`` measurement now (the state after it into
+        result row ``at``, the variances into ``var_row``); the kernel status."""
+        return kernels.fuse(self._state, self.kernel_model(), bufs, pending, at, var_row)
 
     def end_block(self) -> None:
         """Count a propagation block; every ``REORTHONORMALISE_EVERY`` project R onto SO(3)."""
@@ -600,14 +672,11 @@ class CloningEkf:
         held = self.clone_index
         if held[si] != i or held[sj] != j:
             raise FilterError(f"update: no clone held for samples {i} and {j} (held: {sorted(held)})")
-        c = self.config
         gate = None if ungated else self._gate()
         row = self._log_row[0]
         row[kernels.LOG_Z:kernels.LOG_Z + 3], row[kernels.LOG_COV:kernels.LOG_COV + 9] = z, cov.reshape(-1)
-        code, m2 = kernels.update_row(self.P, si, sj, bool(c.first_estimates), float(c.meas_cov_scale),
-                                      kernels.NO_GATE if gate is None else float(gate), self.R, self.v, self.p,
-                                      self.b_g, self.b_a, self.clone_R, self.clone_p, self.clone_R_fe, self.clone_p_fe,
-                                      self._log_row, 0)
+        code, m2 = kernels.update_row(self._state, self.kernel_model(), kernels.NO_GATE if gate is None else float(gate),
+                                      si, sj, row)
         if code not in (kernels.STATUS_ACCEPTED, kernels.STATUS_GATED):
             return self._invalid(INVALID_REASONS[code])
         r = row[kernels.LOG_R:kernels.LOG_R + 3].copy()
@@ -617,25 +686,31 @@ class CloningEkf:
     def _gate(self) -> float | None:
         """The chi-square gate for the next update: none after too many gated in a row."""
         limit = self.config.max_gated_in_a_row
-        if limit and self._gated_run >= limit:
+        if limit and self._counters[state.GATED_RUN] >= limit:
             return None
         return self.config.gate_chi2
 
     def _gated(self, r, S, m2: float, gate: float) -> UpdateOutcome:
-        self.stats.rejected_gating += 1
-        self._gated_run += 1
+        self._counters[state.N_GATED] += 1
+        self._counters[state.GATED_RUN] += 1
         return UpdateOutcome(GATED, r, S, m2, f"r^T S^-1 r = {m2:.3g} > {gate:.3g}")
 
     def _accepted(self, r, S, m2: float) -> UpdateOutcome:
-        self.stats.accepted += 1
+        n = self._counters
+        n[state.N_ACCEPTED] += 1
         limit = self.config.max_gated_in_a_row
-        if limit and self._gated_run >= limit:
-            self.stats.forced += 1
-        self._gated_run = 0
+        if limit and n[state.GATED_RUN] >= limit:
+            n[state.N_FORCED] += 1
+        n[state.GATED_RUN] = 0
         return UpdateOutcome(ACCEPTED, r, S, m2)
 
+    def refuse_input(self) -> UpdateOutcome:
+        """Count a measurement that is not a 3-vector and a 3 x 3 matrix, refused before it reached
+        the compiled kernels (as :meth:`update` counts it)."""
+        return self._invalid(INVALID_REASONS[kernels.STATUS_INVALID_INPUT])
+
     def _invalid(self, reason: str) -> UpdateOutcome:
-        self.stats.rejected_invalid += 1
+        self._counters[state.N_INVALID] += 1
         return UpdateOutcome(INVALID, reason=reason)
 
     def _inject(self, dx: np.ndarray) -> None:
@@ -656,5 +731,8 @@ class CloningEkf:
 
     def sigmas(self) -> np.ndarray:
         """1-sigma of the evolving ``[theta (rad, world axes), p (m), b_g (rad/s), b_a (m/s^2)]``, (12,)."""
-        d = np.diagonal(self.P)[_SIGMA_INDEX]
-        return np.sqrt(np.maximum(d, 0.0))
+        return np.sqrt(np.maximum(self.variances(), 0.0))
+
+    def variances(self) -> np.ndarray:
+        """The variances of :meth:`sigmas`, ``diag(P)[SIGMA_INDEX]`` (12,)."""
+        return np.diagonal(self.P)[SIGMA_INDEX]

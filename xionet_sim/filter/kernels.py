@@ -38,6 +38,7 @@ import numpy as np
 
 from .._numba import HAVE_NUMBA, njit  # noqa: F401 - HAVE_NUMBA re-exported (kernels.HAVE_NUMBA)
 from .so3 import SERIES_ANGLE, SMALL_ANGLE
+from .state import GATED_RUN, N_ACCEPTED, N_FORCED, N_GATED, N_INVALID, SIGMA_INDEX
 
 (STATUS_ACCEPTED, STATUS_GATED, STATUS_INVALID_INPUT, STATUS_INVALID_COV, STATUS_INVALID_S,
  STATUS_INVALID_RESULT) = range(6)
@@ -49,6 +50,15 @@ NO_GATE = -1.0
 LOG_Z, LOG_COV, LOG_R, LOG_S, LOG_M2, LOG_WIDTH = 0, 3, 12, 15, 24, 25
 """Columns of one row of an update log array: the measured displacement (3), its covariance
 (9, row-major), the innovation (3), S (9) and ``r^T S^-1 r`` (1)."""
+
+# Argument groups, plain tuples unpacked at the top of each kernel (see :mod:`.state` for why
+# plain): ``state = (nominal, P, clones, counters)`` (:mod:`.state`); ``model = (g, noise, fej,
+# scale)`` (``CloningEkf.kernel_model``); ``bufs = (inputs, track, log)`` with ``inputs = (gyro,
+# accel, gyro_w, accel_w, dt)`` (held and raw samples, time steps), ``track = (R_all, v_all,
+# p_all, bg_all, ba_all, var_rows)`` (the runner's result rows) and ``log = (values, codes)``
+# (the update log, ``LOG_*`` columns); ``pending = (row, si, sj, gate, z, cov)`` (a measurement
+# waiting to be fused: its log row, clone slots, gate or ``NO_GATE``, displacement, covariance);
+# ``block = (k, a, m, slot, record, var_blk, win_i, x, R_yaw)`` (one block of the schedule).
 
 
 @njit(cache=True, inline="always")
@@ -89,14 +99,20 @@ def _skew_times(f, M, out, scale):
 
 
 @njit(cache=True)
-def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noise, fej, P, R_out, v_out, p_out):
+def propagate_block(nominal, P, model, drive, out):
     """Propagate the nominal state and the covariance through ``m`` samples, in place.
 
-    ``R, v, p`` are overwritten with the state after the block; ``R_out, v_out, p_out`` receive
-    the state after each step; ``P`` (n x n) gets ``P_ee <- Phi P_ee Phi^T + Q``,
+    ``drive = (gyro, accel, dt)``, ``(m, 3), (m, 3), (m,)``; ``R, v, p`` of ``nominal`` are
+    overwritten with the state after the block; ``out = (R_out, v_out, p_out)`` receive the
+    state after each step; ``P`` (n x n) gets ``P_ee <- Phi P_ee Phi^T + Q``,
     ``P_ec <- Phi P_ec``. ``noise`` = (gyro_noise_var, accel_noise_var, gyro_bias_rw^2,
-    accel_bias_rw^2). ``fej``: linearise the first step at ``v_prior, p_prior``.
+    accel_bias_rw^2). ``fej``: linearise the first step at the nominal prior rows.
     """
+    R, v, p, b_g, b_a, v_prior, p_prior = (nominal[0:3], nominal[3], nominal[4], nominal[5], nominal[6], nominal[7],
+                                           nominal[8])
+    g, noise, fej = model[0], model[1], model[2]
+    gyro, accel, dt = drive
+    R_out, v_out, p_out = out
     m = dt.shape[0]
     n = P.shape[0]
     # attitude increments: one series/trig decision for the block, as the numpy path
@@ -277,54 +293,57 @@ def propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, dt, g, noi
 
 
 @njit(cache=True)
-def run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, gyro_w, accel_w, dt, k, m, g, noise, fej, P,
-              R_all, v_all, p_all, bg_all, ba_all, a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe,
-              var_rows, var_index, var_blk, win_i, x, R_yaw):
+def run_block(state, model, bufs, block):
     """The runner's block in one call: :func:`propagate_block` over samples ``k .. k + m`` of the
     full arrays, the states written straight into rows ``a + 1 .. a + m`` of the result arrays,
     the pre-update estimates recorded for first estimates, the covariance diagonal entries
-    ``var_index`` stored in ``var_rows[var_blk]``, and, if ``slot >= 0``, a clone into that
+    ``SIGMA_INDEX`` stored in ``var_rows[var_blk]``, and, if ``slot >= 0``, a clone into that
     slot (covariance always; the nominal ``R, p`` copies only if ``record``, i.e. unless the
     caller re-projects ``R`` first). If ``win_i >= 0``, also the network window of rows
     ``win_i .. a + m`` (:func:`network_window` into ``x``, ``R_yaw``) for the update that follows.
     ``gyro, accel`` drive the propagation (the runner's held inputs), ``gyro_w, accel_w`` are the
     raw samples the network window is built from."""
-    propagate_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro[k:k + m], accel[k:k + m], dt[k:k + m], g, noise, fej,
-                    P, R_all[a + 1:a + 1 + m], v_all[a + 1:a + 1 + m], p_all[a + 1:a + 1 + m])
+    nominal, P, clones = state[0], state[1], state[2]
+    (gyro, accel, gyro_w, accel_w, dt), track = bufs[0], bufs[1]
+    R_all, v_all, p_all, bg_all, ba_all, var_rows = track
+    k, a, m, slot, record, var_blk, win_i, x, R_yaw = block
+    propagate_block(nominal, P, model, (gyro[k:k + m], accel[k:k + m], dt[k:k + m]),
+                    (R_all[a + 1:a + 1 + m], v_all[a + 1:a + 1 + m], p_all[a + 1:a + 1 + m]))
     for l in range(a + 1, a + 1 + m):
-        bg_all[l] = b_g
-        ba_all[l] = b_a
-    v_prior[:] = v
-    p_prior[:] = p
+        bg_all[l] = nominal[5]
+        ba_all[l] = nominal[6]
+    nominal[7] = nominal[3]  # the priors: v, p before any update
+    nominal[8] = nominal[4]
     if slot >= 0:
         clone_into(P, 15 + 6 * slot)
         if record:
-            clone_R[slot] = R
-            clone_R_fe[slot] = R
-            clone_p[slot] = p
-            clone_p_fe[slot] = p
-    store_variances(P, var_index, var_rows, var_blk)
+            clones[slot, 0:3] = nominal[0:3]
+            clones[slot, 4:7] = nominal[0:3]
+            clones[slot, 3] = nominal[4]
+            clones[slot, 7] = nominal[4]
+    store_variances(P, var_rows, var_blk)
     if win_i >= 0:
         network_window(gyro_w, accel_w, R_all, k - a, win_i, a + m, x, R_yaw)
 
 
 @njit(cache=True)
-def store_variances(P, var_index, var_rows, row):
-    """``var_rows[row] = diag(P)[var_index]``."""
-    for q in range(var_index.shape[0]):
-        var_rows[row, q] = P[var_index[q], var_index[q]]
+def store_variances(P, var_rows, row):
+    """``var_rows[row] = diag(P)[SIGMA_INDEX]``."""
+    for q in range(SIGMA_INDEX.shape[0]):
+        var_rows[row, q] = P[SIGMA_INDEX[q], SIGMA_INDEX[q]]
 
 
 @njit(cache=True)
-def store_row(R, v, p, b_g, b_a, R_all, v_all, p_all, bg_all, ba_all, row, P, var_index, var_rows, var_row):
+def store_row(nominal, P, track, row, var_row):
     """Write the current state into row ``row`` of the result arrays and the covariance
-    diagonal entries ``var_index`` into ``var_rows[var_row]`` (after an accepted update)."""
-    R_all[row] = R
-    v_all[row] = v
-    p_all[row] = p
-    bg_all[row] = b_g
-    ba_all[row] = b_a
-    store_variances(P, var_index, var_rows, var_row)
+    diagonal entries ``SIGMA_INDEX`` into ``var_rows[var_row]`` (after an accepted update)."""
+    R_all, v_all, p_all, bg_all, ba_all, var_rows = track
+    R_all[row] = nominal[0:3]
+    v_all[row] = nominal[3]
+    p_all[row] = nominal[4]
+    bg_all[row] = nominal[5]
+    ba_all[row] = nominal[6]
+    store_variances(P, var_rows, var_row)
 
 
 @njit(cache=True, inline="always")
@@ -380,15 +399,16 @@ def _pd3_det(M):
 
 
 @njit(cache=True)
-def update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe, clone_p_fe, log, row):
+def update_row(state, model, gate, si, sj, entry):
     """One displacement update between the clones in slots ``si`` and ``sj`` (``CloningEkf.update``
-    after its shape checks) with the displacement and covariance in row ``row`` of the update
-    log ``log`` (columns ``LOG_*``): finiteness and positive-definiteness checks, measurement
-    model (Jacobian at the first estimates when ``fej``), gate (``gate`` or ``NO_GATE``),
-    Joseph-form update and injection into ``R, v, p, b_g, b_a`` and the clones, all in place.
+    after its shape checks) with the displacement and covariance in the update-log row ``entry``
+    (columns ``LOG_*``): finiteness and positive-definiteness checks, measurement model
+    (Jacobian at the first estimates when ``fej``), gate (``gate`` or ``NO_GATE``), Joseph-form
+    update and injection into the nominal state and the clones, all in place.
     Returns ``(status, m2)``; the row's innovation and S columns receive r and S (when computed).
     """
-    entry = log[row]
+    nominal, P, clones = state[0], state[1], state[2]
+    fej, scale = model[2], model[3]
     z_in = entry[LOG_Z:LOG_Z + 3]
     cov_in = entry[LOG_COV:LOG_COV + 9].reshape((3, 3))
     out_r = entry[LOG_R:LOG_R + 3]
@@ -404,10 +424,10 @@ def update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p,
         return STATUS_INVALID_COV, np.nan
     h = np.empty(3)
     H = np.empty((3, 9))
-    _displacement(clone_R[si], clone_p[si], clone_p[sj], h, H)
+    _displacement(clones[si, 0:3], clones[si, 3], clones[sj, 3], h, H)
     if fej:
         hfe = np.empty(3)
-        _displacement(clone_R_fe[si], clone_p_fe[si], clone_p_fe[sj], hfe, H)
+        _displacement(clones[si, 4:7], clones[si, 7], clones[sj, 7], hfe, H)
     cols = np.empty(9, dtype=np.int64)
     for k in range(3):
         cols[k] = 15 + 6 * si + k
@@ -476,38 +496,35 @@ def update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p,
     if not ok:
         return STATUS_INVALID_RESULT, m2
     _joseph(P, Kt, Y)
-    _inject(dx, R, v, p, b_g, b_a, clone_R, clone_p)
+    _inject(dx, nominal, clones)
     return STATUS_ACCEPTED, m2
 
 
-N_ACCEPTED, N_GATED, N_INVALID, N_FORCED, GATED_RUN = range(5)
-"""Slots of the runner's outcome counters (``FilterStats`` fields, then the current run of
-consecutive gated updates)."""
-
-
 @njit(cache=True)
-def fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe,
-         clone_p_fe, log, codes, row, R_all, v_all, p_all, bg_all, ba_all, at, var_index, var_rows, var_row):
-    """The runner's update: :func:`update_row` on log row ``row`` with the gate of
-    ``CloningEkf._gate`` (``gate_chi2``, or none after ``max_gated`` gated in a row), its outcome
-    counted in ``counters`` as ``CloningEkf._accepted/_gated/_invalid`` count it, its status written into
-    ``codes[row]`` (``r^T S^-1 r`` kept for accepted and gated ones, innovation and S set to NaN
-    for invalid ones, as the numpy path logs them) and, if accepted, the state stored into
-    result row ``at`` and the covariance diagonal entries into ``var_rows[var_row]``. Returns
-    the status."""
+def fuse(state, model, bufs, pending, at, var_row):
+    """The runner's update: :func:`update_row` on the pending measurement's log row with the
+    gate of ``CloningEkf._gate`` (the pending ``gate``, or none after ``max_gated`` gated in a
+    row), its outcome counted in the state's counters as ``CloningEkf`` counts it, its status
+    written into the log's codes (``r^T S^-1 r`` kept for accepted and gated ones, innovation
+    and S set to NaN for invalid ones, as the numpy path logs them) and, if accepted, the state
+    stored into result row ``at`` and the covariance diagonal entries into
+    ``var_rows[var_row]``. Returns the status."""
+    nominal, P, counters = state[0], state[1], state[3]
+    track, (values, codes) = bufs[1], bufs[2]
+    row, si, sj, gate_chi2 = pending[0], pending[1], pending[2], pending[3]
+    max_gated = model[4]
     forced = max_gated > 0 and counters[GATED_RUN] >= max_gated
     gate = NO_GATE if forced else gate_chi2
-    code, m2 = update_row(P, si, sj, fej, scale, gate, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe, clone_p_fe,
-                          log, row)
+    entry = values[row]
+    code, m2 = update_row(state, model, gate, si, sj, entry)
     codes[row] = code
-    entry = log[row]
     if code == STATUS_ACCEPTED:
         entry[LOG_M2] = m2
         counters[N_ACCEPTED] += 1
         if forced:
             counters[N_FORCED] += 1
         counters[GATED_RUN] = 0
-        store_row(R, v, p, b_g, b_a, R_all, v_all, p_all, bg_all, ba_all, at, P, var_index, var_rows, var_row)
+        store_row(nominal, P, track, at, var_row)
     elif code == STATUS_GATED:
         entry[LOG_M2] = m2
         counters[N_GATED] += 1
@@ -519,25 +536,19 @@ def fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_
 
 
 @njit(cache=True)
-def fuse_and_run_block(row, si, sj, scale, gate_chi2, max_gated, counters, z, cov, log, codes, R, v, p, b_g, b_a,
-                       v_prior, p_prior, gyro, accel, gyro_w, accel_w, dt, k, m, g, noise, fej, P, R_all, v_all, p_all, bg_all, ba_all,
-                       a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe, var_rows, var_index, var_blk, win_i,
-                       x, R_yaw):
-    """One call per block of the runner: if ``row >= 0``, first :func:`fuse` the measurement
-    ``z`` (3,), ``cov`` (3, 3) waiting from the previous block, logged in row ``row`` of ``log``
-    (the state after it goes to result row ``a``, the variances to row ``var_blk - 1``), then
-    :func:`run_block`."""
+def fuse_and_run_block(state, model, bufs, pending, block):
+    """One call per block of the runner: if the pending log row is ``>= 0``, first write its
+    measurement ``z`` (3,), ``cov`` (3, 3) into that row and :func:`fuse` it (the state after it
+    goes to result row ``a``, the variances to row ``var_blk - 1``), then :func:`run_block`."""
+    row, z, cov = pending[0], pending[4], pending[5]
     if row >= 0:
-        entry = log[row]
+        entry = bufs[2][0][row]
         for r in range(3):
             entry[LOG_Z + r] = z[r]
             for s in range(3):
                 entry[LOG_COV + 3 * r + s] = cov[r, s]
-        fuse(P, si, sj, fej, scale, gate_chi2, max_gated, counters, R, v, p, b_g, b_a, clone_R, clone_p, clone_R_fe,
-             clone_p_fe, log, codes, row, R_all, v_all, p_all, bg_all, ba_all, a, var_index, var_rows, var_blk - 1)
-    run_block(R, v, p, b_g, b_a, v_prior, p_prior, gyro, accel, gyro_w, accel_w, dt, k, m, g, noise, fej, P, R_all, v_all, p_all,
-              bg_all, ba_all, a, slot, record, clone_R, clone_p, clone_R_fe, clone_p_fe, var_rows, var_index, var_blk,
-              win_i, x, R_yaw)
+        fuse(state, model, bufs, pending, block[1], block[5] - 1)
+    run_block(state, model, bufs, block)
 
 
 @njit(cache=True)
@@ -573,9 +584,9 @@ def _joseph(P, Kt, Y):
 
 
 @njit(cache=True)
-def _inject(dx, R, v, p, b_g, b_a, clone_R, clone_p):
+def _inject(dx, nominal, clones):
     """Left-perturbation injection of the evolving state and every clone (``CloningEkf._inject``)."""
-    k = clone_R.shape[0]
+    k = clones.shape[0]
     rv = np.empty((k + 1, 3))
     rv[0] = dx[0:3]
     for c in range(k):
@@ -590,19 +601,19 @@ def _inject(dx, R, v, p, b_g, b_a, clone_R, clone_p):
         x, y, z = rv[c, 0], rv[c, 1], rv[c, 2]
         a_, b_, c_ = _abc(x * x + y * y + z * z, series)
         _exp_jl(x, y, z, a_, b_, c_, E, J)
-        target = R if c == 0 else clone_R[c - 1]
+        target = nominal[0:3] if c == 0 else clones[c - 1, 0:3]
         for s in range(3):  # target <- E target, one column at a time
             t0, t1, t2 = target[0, s], target[1, s], target[2, s]
             for r in range(3):
                 target[r, s] = E[r, 0] * t0 + E[r, 1] * t1 + E[r, 2] * t2
     for r in range(3):
-        v[r] += dx[3 + r]
-        p[r] += dx[6 + r]
-        b_g[r] += dx[9 + r]
-        b_a[r] += dx[12 + r]
+        nominal[3, r] += dx[3 + r]
+        nominal[4, r] += dx[6 + r]
+        nominal[5, r] += dx[9 + r]
+        nominal[6, r] += dx[12 + r]
     for c in range(k):
         for r in range(3):
-            clone_p[c, r] += dx[18 + 6 * c + r]
+            clones[c, 3, r] += dx[18 + 6 * c + r]
 
 
 @njit(cache=True)

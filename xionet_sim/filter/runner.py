@@ -25,12 +25,10 @@ from ..data.windows import heading_frame, network_frame
 from ..errors import FilterError
 from . import kernels
 from .ekf import (
-    _SIGMA_INDEX,
     ACCEPTED,
     EVOLVING_DIM,
     GATED,
     INVALID,
-    REORTHONORMALISE_EVERY,
     CloningEkf,
     EkfConfig,
     FilterStats,
@@ -38,6 +36,7 @@ from .ekf import (
 )
 from .so3 import exp as so3_exp
 from .so3 import prefix_products
+from .state import N_ACCEPTED, N_FORCED
 
 STATIC_SAMPLES = 200
 """Samples averaged by :meth:`InitialState.static_start` (1 s at 200 Hz)."""
@@ -402,8 +401,7 @@ class _NumpyLoop:
         self.uses_window = bool(getattr(source, "uses_window", True))
         self.a, self.blk, self.stopped = 0, 0, False
         self._store(0)
-        self.diag = np.diagonal(ekf.P)  # a live (read-only) view
-        buf.var_blocks[0] = self.diag[_SIGMA_INDEX]
+        buf.var_blocks[0] = ekf.variances()
         ekf.clone(0)
         self.sup = _Supervisor(ekf, buf.t, k0)
 
@@ -440,7 +438,7 @@ class _NumpyLoop:
                         self._store(b)
                     self.sup.after_update(b, ekf.stats.forced)
         self.blk += 1
-        buf.var_blocks[self.blk] = self.diag[_SIGMA_INDEX]
+        buf.var_blocks[self.blk] = self.ekf.variances()
         if self.sup.diverged(b, force=last):
             self.stopped = True
             return
@@ -470,9 +468,10 @@ class _NumpyLoop:
 
 
 class _KernelLoop(_NumpyLoop):
-    """The same loop through the compiled kernels, one call per block: the update waiting from
-    the previous block (its measurement read from, its innovation written into the log's row),
-    propagation, result rows, clone, variances and, before a measurement, the network window
+    """The same loop through the compiled kernels, one call per block
+    (:meth:`CloningEkf.fuse_and_run_block`): the update waiting from the previous block (its
+    measurement read from, its innovation written into the log's row), propagation, result
+    rows, clone, variances and, before a measurement, the network window
     (``kernels.network_window`` reproduces ``network_frame``; a test compares them). The
     runner's clones are held by construction, so the slot check of :meth:`CloningEkf.update`
     is not repeated here."""
@@ -481,25 +480,24 @@ class _KernelLoop(_NumpyLoop):
         super().__init__(ekf, source, buf, k0, eager)
         c = ekf.config
         self.n_clones = c.n_clones
-        self.noise, self.fej, self.scale = ekf.kernel_noise(), bool(c.first_estimates), float(c.meas_cov_scale)
-        self.var_index = _SIGMA_INDEX.astype(np.int64)
         self.no_x, self.no_R_yaw = np.empty((6, 0), dtype=np.float32), np.empty((3, 3))
-        self.no_z, self.no_cov = np.zeros(3), np.zeros((3, 3))
-        # the update waiting for the next call
-        self.pending, self.si, self.sj, self.z, self.cov = -1, 0, 0, self.no_z, self.no_cov
-        self.gate_pending, self.ungated_pending, self.pending_b = 0.0, False, 0
-        # outcome counting and the gate choice happen in the kernel (kernels.fuse), on these counters
-        st = ekf.stats
-        self.counters = np.array([st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, ekf._gated_run],
-                                 dtype=np.int64)
+        # the update waiting for the next call: (log row or -1, slot i, slot j, gate, z, cov)
+        self.no_pending = (-1, 0, 0, 0.0, np.zeros(3), np.zeros((3, 3)))
+        self.pending, self.ungated_pending, self.pending_b = self.no_pending, False, 0
         self.gate_chi2 = kernels.NO_GATE if c.gate_chi2 is None else float(c.gate_chi2)
         self.cov_add = float(c.meas_cov_add)
-        self.max_gated = int(c.max_gated_in_a_row)
         self.measure_fn = getattr(source, "measure", None)
 
+    def _bufs(self) -> tuple:
+        """``(inputs, track, log)`` as the kernels take them (looked up per call: the online
+        filter reallocates the buffers as samples arrive)."""
+        buf, log = self.buf, self.buf.log
+        return ((buf.gyro, buf.accel, buf.gyro_w, buf.accel_w, buf.dt),
+                (buf.R_all, buf.v_all, buf.p_all, buf.bg_all, buf.ba_all, buf.var_blocks), (log.values, log.code))
+
     def block(self, b: int, last: bool = False) -> None:
-        ekf, buf, k0, a, step, win = self.ekf, self.buf, self.k0, self.a, self.step, self.win
-        st, counters, log, sup = ekf.stats, self.counters, buf.log, self.sup
+        ekf, k0, a, step, win = self.ekf, self.k0, self.a, self.step, self.win
+        counters, sup, pending = ekf.counters, self.sup, self.pending
         self.blk += 1
         clone = b % step == 0
         slot = (b // step) % self.n_clones if clone else -1
@@ -510,34 +508,23 @@ class _KernelLoop(_NumpyLoop):
             R_yaw = np.empty((3, 3))
         else:
             x, R_yaw = self.no_x, self.no_R_yaw
-        reproject = (ekf._blocks + 1) % REORTHONORMALISE_EVERY == 0
-        accepted_before = counters[kernels.N_ACCEPTED]
-        kernels.fuse_and_run_block(
-            self.pending, self.si, self.sj, self.scale, self.gate_pending, self.max_gated, counters, self.z, self.cov,
-            log.values, log.code, ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a, ekf._v_prior, ekf._p_prior, buf.gyro,
-            buf.accel, buf.gyro_w, buf.accel_w, buf.dt, k0 + a, b - a, ekf.g, self.noise, self.fej, ekf.P, buf.R_all,
-            buf.v_all, buf.p_all, buf.bg_all, buf.ba_all, a, slot, not reproject, ekf.clone_R, ekf.clone_p,
-            ekf.clone_R_fe, ekf.clone_p_fe, buf.var_blocks, self.var_index, self.blk, i if measure else -1, x, R_yaw)
-        if self.pending >= 0:
-            st.ungated += int(self.ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
-            sup.after_update(self.pending_b, int(counters[kernels.N_FORCED]))
-        self.pending = -1
-        ekf.end_block()
-        if clone:
-            if reproject:
-                ekf.record_clone(b, slot)
-            else:
-                ekf.clone_index[slot] = b
+        accepted_before = counters[N_ACCEPTED]
+        ekf.fuse_and_run_block(self._bufs(), pending,
+                               (k0 + a, a, b - a, slot, b, self.blk, i if measure else -1, x, R_yaw))
+        if pending[0] >= 0:
+            ekf.stats.ungated += int(self.ungated_pending and counters[N_ACCEPTED] > accepted_before)
+            sup.after_update(self.pending_b, int(counters[N_FORCED]))
+        self.pending = self.no_pending
         if measure:
             self._measure(x if self.uses_window else None, R_yaw, i, b, slot)
-        if sup.diverged(b, force=last and self.pending < 0):
-            if self.pending >= 0:  # logged but never fused: not part of the record
-                log.n = self.pending
-                self.pending = -1
+        if sup.diverged(b, force=last and self.pending[0] < 0):
+            if self.pending[0] >= 0:  # logged but never fused: not part of the record
+                self.buf.log.n = self.pending[0]
+                self.pending = self.no_pending
             self.stopped = True
             return
         self.a = b
-        if self.eager and self.pending >= 0:
+        if self.eager and self.pending[0] >= 0:
             self._fuse_pending(final=last)
 
     def _measure(self, x, R_yaw, i: int, b: int, slot: int) -> None:
@@ -560,39 +547,31 @@ class _KernelLoop(_NumpyLoop):
         except (TypeError, ValueError):
             shaped = False
         if shaped:  # logged and fused by the next call
-            self.z, self.cov = z, cov
-            self.pending, self.si, self.sj, self.pending_b = u, (i // self.step) % self.n_clones, slot, b
             self.ungated_pending = self.sup.ungated(b)
-            self.gate_pending = kernels.NO_GATE if self.ungated_pending else self.gate_chi2
+            gate = kernels.NO_GATE if self.ungated_pending else self.gate_chi2
+            self.pending, self.pending_b = (u, (i // self.step) % self.n_clones, slot, gate, z, cov), b
         else:  # not 3 and 3 x 3: rejected here, as CloningEkf.update does
             log.put(u, _as_shape(z, (3,), flatten=True), _as_shape(cov, (3, 3)))
             log.code[u] = kernels.STATUS_INVALID_INPUT
-            self.counters[kernels.N_INVALID] += 1
-            self.z, self.cov = self.no_z, self.no_cov
+            ekf.refuse_input()
 
     def _fuse_pending(self, final: bool) -> None:
         """Fuse the waiting measurement now (the end of the stream, or ``eager``), into result
         row ``a``; at the end, the last divergence check."""
-        ekf, buf, counters, log = self.ekf, self.buf, self.counters, self.buf.log
-        log.put(self.pending, self.z, self.cov)
-        accepted_before = counters[kernels.N_ACCEPTED]
-        kernels.fuse(ekf.P, self.si, self.sj, self.fej, self.scale, self.gate_pending, self.max_gated, counters,
-                     ekf.R, ekf.v, ekf.p, ekf.b_g, ekf.b_a, ekf.clone_R, ekf.clone_p, ekf.clone_R_fe, ekf.clone_p_fe,
-                     log.values, log.code, self.pending, buf.R_all, buf.v_all, buf.p_all, buf.bg_all, buf.ba_all,
-                     self.a, self.var_index, buf.var_blocks, self.blk)
-        ekf.stats.ungated += int(self.ungated_pending and counters[kernels.N_ACCEPTED] > accepted_before)
-        self.pending = -1
+        ekf, counters, pending = self.ekf, self.ekf.counters, self.pending
+        self.buf.log.put(pending[0], pending[4], pending[5])
+        accepted_before = counters[N_ACCEPTED]
+        ekf.fuse(self._bufs(), pending, self.a, self.blk)
+        ekf.stats.ungated += int(self.ungated_pending and counters[N_ACCEPTED] > accepted_before)
+        self.pending = self.no_pending
         if final:
             self.sup.diverged(self.a, force=True)
         else:  # what the next block's call would do after its fuse
-            self.sup.after_update(self.pending_b, int(counters[kernels.N_FORCED]))
+            self.sup.after_update(self.pending_b, int(counters[N_FORCED]))
 
     def close(self) -> None:
-        if self.pending >= 0:  # a measurement at the last sample
+        if self.pending[0] >= 0:  # a measurement at the last sample
             self._fuse_pending(final=True)
-        st = self.ekf.stats
-        (st.accepted, st.rejected_gating, st.rejected_invalid, st.forced, self.ekf._gated_run) = (
-            int(n) for n in self.counters)
 
 
 @dataclass
