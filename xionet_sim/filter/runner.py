@@ -34,6 +34,7 @@ from .ekf import (
     FilterStats,
     UpdateOutcome,
 )
+from .schedule import Schedule
 from .so3 import exp as so3_exp
 from .so3 import prefix_products
 from .state import N_ACCEPTED, N_FORCED
@@ -245,9 +246,8 @@ def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConf
     buf.gyro, buf.accel = (np.ascontiguousarray(x) for x in held_inputs(gyro, accel, config.input_hold))
     buf.gyro_w, buf.accel_w = np.ascontiguousarray(gyro), np.ascontiguousarray(accel)
     loop = block_loop(config, init, source, buf)
-    step = config.clone_every
     while loop.a < m - 1 and not loop.stopped:
-        b = min(loop.a + step, m - 1)
+        b = loop.schedule.next_end(loop.a, m - 1)
         loop.block(b, last=b == m - 1)
     loop.close()
     return loop.result(m)
@@ -396,7 +396,8 @@ class _NumpyLoop:
     def __init__(self, ekf: CloningEkf, source, buf: _Buffers, k0: int, eager: bool = False):
         c = ekf.config
         self.ekf, self.source, self.buf, self.k0, self.eager = ekf, source, buf, k0, eager
-        self.step, self.upd, self.win = c.clone_every, c.update_every, c.window
+        self.step, self.win = c.clone_every, c.window
+        self.schedule = Schedule(c, source is not None)
         self.uses_frame = bool(getattr(source, "uses_frame", False))
         self.uses_window = bool(getattr(source, "uses_window", True))
         self.a, self.blk, self.stopped = 0, 0, False
@@ -415,10 +416,10 @@ class _NumpyLoop:
         Rs, vs, ps = ekf.propagate(buf.gyro[k0 + a:k0 + b], buf.accel[k0 + a:k0 + b], buf.dt[k0 + a:k0 + b])
         buf.R_all[a + 1:b + 1], buf.v_all[a + 1:b + 1], buf.p_all[a + 1:b + 1] = Rs, vs, ps
         buf.bg_all[a + 1:b + 1], buf.ba_all[a + 1:b + 1] = ekf.b_g, ekf.b_a
-        if b % self.step == 0:
+        slot, i, _ = self.schedule.at(b)
+        if slot >= 0:
             ekf.clone(b)
-            if self.source is not None and b % self.upd == 0 and b >= self.win:
-                i = b - self.win
+            if i >= 0:
                 if self.uses_window:
                     x, R_yaw = network_frame(buf.gyro_w[k0 + i:k0 + b], buf.accel_w[k0 + i:k0 + b], buf.R_all[i:b])
                 else:
@@ -479,7 +480,6 @@ class _KernelLoop(_NumpyLoop):
     def __init__(self, ekf: CloningEkf, source, buf: _Buffers, k0: int, eager: bool = False):
         super().__init__(ekf, source, buf, k0, eager)
         c = ekf.config
-        self.n_clones = c.n_clones
         self.no_x, self.no_R_yaw = np.empty((6, 0), dtype=np.float32), np.empty((3, 3))
         # the update waiting for the next call: (log row or -1, slot i, slot j, gate, z, cov)
         self.no_pending = (-1, 0, 0, 0.0, np.zeros(3), np.zeros((3, 3)))
@@ -496,27 +496,25 @@ class _KernelLoop(_NumpyLoop):
                 (buf.R_all, buf.v_all, buf.p_all, buf.bg_all, buf.ba_all, buf.var_blocks), (log.values, log.code))
 
     def block(self, b: int, last: bool = False) -> None:
-        ekf, k0, a, step, win = self.ekf, self.k0, self.a, self.step, self.win
+        ekf, k0, a = self.ekf, self.k0, self.a
         counters, sup, pending = ekf.counters, self.sup, self.pending
         self.blk += 1
-        clone = b % step == 0
-        slot = (b // step) % self.n_clones if clone else -1
-        measure = clone and self.source is not None and b % self.upd == 0 and b >= win
-        i = b - win
+        slot, i, si = self.schedule.at(b)
+        measure = i >= 0
         if measure:  # a fresh array per window: a source may keep it
-            x = np.empty((6, win), dtype=np.float32) if self.uses_window else self.no_x
+            x = np.empty((6, self.win), dtype=np.float32) if self.uses_window else self.no_x
             R_yaw = np.empty((3, 3))
         else:
             x, R_yaw = self.no_x, self.no_R_yaw
         accepted_before = counters[N_ACCEPTED]
         ekf.fuse_and_run_block(self._bufs(), pending,
-                               (k0 + a, a, b - a, slot, b, self.blk, i if measure else -1, x, R_yaw))
+                               (k0 + a, a, b - a, slot, b, self.blk, i, x, R_yaw))
         if pending[0] >= 0:
             ekf.stats.ungated += int(self.ungated_pending and counters[N_ACCEPTED] > accepted_before)
             sup.after_update(self.pending_b, int(counters[N_FORCED]))
         self.pending = self.no_pending
         if measure:
-            self._measure(x if self.uses_window else None, R_yaw, i, b, slot)
+            self._measure(x if self.uses_window else None, R_yaw, b, (slot, i, si))
         if sup.diverged(b, force=last and self.pending[0] < 0):
             if self.pending[0] >= 0:  # logged but never fused: not part of the record
                 self.buf.log.n = self.pending[0]
@@ -527,9 +525,10 @@ class _KernelLoop(_NumpyLoop):
         if self.eager and self.pending[0] >= 0:
             self._fuse_pending(final=last)
 
-    def _measure(self, x, R_yaw, i: int, b: int, slot: int) -> None:
-        """Ask the source for the window ``[i, b)``; a well-shaped answer waits to be fused."""
-        k0, log, ekf = self.k0, self.buf.log, self.ekf
+    def _measure(self, x, R_yaw, b: int, plan: tuple[int, int, int]) -> None:
+        """Ask the source for the window ``[i, b)`` (``plan``: :meth:`Schedule.at`'s answer at
+        ``b``); a well-shaped answer waits to be fused."""
+        (slot, i, si), k0, log, ekf = plan, self.k0, self.buf.log, self.ekf
         fn = self.measure_fn
         out = fn(x, k0 + i, k0 + b, R_yaw=R_yaw) if self.uses_frame else fn(x, k0 + i, k0 + b)
         if out is None:
@@ -549,7 +548,7 @@ class _KernelLoop(_NumpyLoop):
         if shaped:  # logged and fused by the next call
             self.ungated_pending = self.sup.ungated(b)
             gate = kernels.NO_GATE if self.ungated_pending else self.gate_chi2
-            self.pending, self.pending_b = (u, (i // self.step) % self.n_clones, slot, gate, z, cov), b
+            self.pending, self.pending_b = (u, si, slot, gate, z, cov), b
         else:  # not 3 and 3 x 3: rejected here, as CloningEkf.update does
             log.put(u, _as_shape(z, (3,), flatten=True), _as_shape(cov, (3, 3)))
             log.code[u] = kernels.STATUS_INVALID_INPUT
