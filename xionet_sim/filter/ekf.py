@@ -359,6 +359,12 @@ class CloningEkf:
     ``use_kernels`` (class default: numba importable) routes propagation, cloning and updates
     through the compiled kernels of :mod:`xionet_sim.filter.kernels`; set it False on an
     instance for the numpy reference path (same numbers up to rounding).
+
+    It is the one owner of the filter's state: four arrays (:mod:`.state`) that the kernels
+    read and write whole, with ``R``, ``v``, ``p``, ``b_g``, ``b_a``, ``v_prior``, ``p_prior``,
+    ``P`` and the ``clone_*`` arrays as named views (assigning one writes into the state). The
+    runner's compiled loop goes through :meth:`fuse_and_run_block` and :meth:`fuse`, never
+    through the arrays.
     """
 
     use_kernels: bool = kernels.HAVE_NUMBA
