@@ -510,7 +510,8 @@ class _KernelLoop(_NumpyLoop):
         ekf.fuse_and_run_block(self._bufs(), pending,
                                (k0 + a, a, b - a, slot, b, self.blk, i, x, R_yaw))
         if pending[0] >= 0:
-            ekf.stats.ungated += int(self.ungated_pending and counters[N_ACCEPTED] > accepted_before)
+            if self.ungated_pending and counters[N_ACCEPTED] > accepted_before:
+                ekf.stats.ungated += 1
             sup.after_update(self.pending_b, int(counters[N_FORCED]))
         self.pending = self.no_pending
         if measure:
@@ -561,7 +562,8 @@ class _KernelLoop(_NumpyLoop):
         self.buf.log.put(pending[0], pending[4], pending[5])
         accepted_before = counters[N_ACCEPTED]
         ekf.fuse(self._bufs(), pending, self.a, self.blk)
-        ekf.stats.ungated += int(self.ungated_pending and counters[N_ACCEPTED] > accepted_before)
+        if self.ungated_pending and counters[N_ACCEPTED] > accepted_before:
+            ekf.stats.ungated += 1
         self.pending = self.no_pending
         if final:
             self.sup.diverged(self.a, force=True)
