@@ -29,6 +29,9 @@ TINY = {"d_model": 8, "d_ff": 16, "n_heads": 2, "e_layers": 1, "router_factor": 
 def _save(d: Path, name: str, preset: str, overrides: dict, kind: str, seed: int) -> None:
     torch.manual_seed(seed)
     model = registry.build(name, preset, **overrides)
+    # a fitted input standardisation (gravity on accel z), so that every path below must apply it
+    model.input_norm.fit(torch.randn(8, 6, 200) * torch.linspace(0.5, 2.0, 6).view(1, 6, 1)
+                         + torch.tensor([0.0, 0.0, 0.1, 0.0, 0.0, 9.81]).view(1, 6, 1))
     d.mkdir(parents=True, exist_ok=True)
     save_checkpoint(d / "best.pt", model, name=name, preset=preset, overrides=overrides, kind=kind,
                     platforms=PLATFORMS if kind == "classifier" else PLATFORMS[:1])
@@ -182,6 +185,7 @@ def test_onnx_export_equals_torch_on_windows(runs, seq, onnx_dir):
     X = np.stack([network_frame(seq.gyro[i:i + 200], seq.accel[i:i + 200], R[i:i + 200])[0]
                   for i in range(0, 600, 75)]).astype(np.float32)
     run = online.load_run(runs["bench"])
+    assert float(run.experts["pedestrian"].input_norm.mean[5]) > 9.0  # the export must carry the normalisation
     with torch.no_grad():
         logits = run.classifier(torch.from_numpy(X)).numpy()
         ref = {p: run.experts[p](torch.from_numpy(X)) for p in PLATFORMS}

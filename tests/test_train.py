@@ -83,7 +83,7 @@ def test_resumed_run_equals_uninterrupted_run(store, tmp_path):
     for k in a:
         assert torch.equal(a[k], b[k]), k
     assert [r["train_loss"] for r in full.history] == [r["train_loss"] for r in again.history]
-    assert full.best_val_loss == again.best_val_loss
+    assert full.best_score == again.best_score
     # and the run actually trained: the weights moved and differ from another seed's run
     other = train(_config(store, seed=4), tmp_path / "other", progress=False, datasets=_datasets(store, cfg))
     c = read_checkpoint(other.last_checkpoint)["state_dict"]

@@ -54,8 +54,8 @@ def handler(args) -> int:
     config = config_from_args(args)
     result = train(config, args.out, resume=args.resume, progress=not args.no_progress)
     last = result.history[-1] if result.history else {}
-    print(f"trained {config.model}/{config.preset}: {len(result.history)} epochs, best monitored loss "
-          f"{result.best_val_loss:.6g}" + (" (stopped early)" if result.stopped_early else ""))
+    print(f"trained {config.model}/{config.preset}: {len(result.history)} epochs, best {result.monitor} "
+          f"{result.best_score:.6g}" + (" (stopped early)" if result.stopped_early else ""))
     for key in ("val_disp_error_m", "val_coverage_3sigma", "val_accuracy"):
         if key in last:
             print(f"  last epoch {key}: {last[key]:.4f}")

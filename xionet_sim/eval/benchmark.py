@@ -163,7 +163,6 @@ class Harness:
     # ---------------------------------------------------------------- training
     def train(self, label: str, spec: ModelSpec, refs: list[DataRef], task: str = "regressor",
               platforms: list[str] | None = None) -> TrainedModel:
-        from ..data.dataset import Augment
         from ..train.checkpoint import load_checkpoint
         from ..train.config import TrainConfig
         from ..train.trainer import train
@@ -183,17 +182,8 @@ class Harness:
             data=tuple(str(r.path) for r in refs),
             platforms=tuple(platforms or ()),
             loss="auto" if task == "classifier" else spec.loss,
-            epochs=budget.epochs,
-            max_windows_per_epoch=budget.max_windows_per_epoch,
-            max_val_windows=budget.max_val_windows,
-            batch_size=budget.batch_size,
-            lr=budget.lr,
-            window_stride=budget.stride,
-            patience=budget.patience,
-            num_workers=budget.num_workers,
-            augment=Augment(random_yaw=budget.random_yaw and task == "regressor"),
             seed=self.suite.seed,
-            device="cpu" if budget.device == "cpu" else "auto",
+            **budget.train_kwargs(task),
         )
         key = content_key("train", to_dict(cfg) | {"data": [r.key for r in refs]}, source_fingerprint(*STAGE_SOURCES["train"]))
         d = self.cache.dir("train", key)

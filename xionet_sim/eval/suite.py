@@ -82,12 +82,18 @@ class Training:
         max_windows_per_epoch: windows drawn per epoch (0 = all); the CPU budget knob.
         max_val_windows: evenly spaced validation windows per epoch (0 = all).
         batch_size: paper 128.
-        lr: Adam learning rate (paper 1e-4; the quick CPU suite uses a larger one to converge
-            within its budget, and says so in its report).
+        lr: Adam learning rate (paper 1e-4; the quick CPU suite uses a larger one, decayed to 0
+            by a warm-up + cosine schedule, to make the most of its few steps).
         stride: window stride in samples for training windows.
         patience: early-stopping patience in epochs (0: off; the best validation checkpoint is kept either way).
         num_workers: DataLoader workers.
         random_yaw: random-yaw augmentation.
+        gyro_bias_sigma, accel_bias_sigma, gravity_tilt_deg: the bias and tilt augmentations
+            of ``data.dataset.Augment`` (rad/s, m/s^2, deg; 0: off), sized to what the EKF's
+            attitude and bias estimates leave (the network sees windows rotated by the filter's
+            attitude, off by a few degrees, with the residual bias after the filter's estimate).
+        scheduler, warmup_fraction: the LR schedule (``TrainConfig.scheduler``; ``warmup_cosine``
+            suits short runs) and its warm-up share of all steps.
         device: ``auto`` (CUDA when available) or ``cpu``.
     """
 
@@ -100,7 +106,25 @@ class Training:
     patience: int = 10
     num_workers: int = 0
     random_yaw: bool = True
+    gyro_bias_sigma: float = 0.0
+    accel_bias_sigma: float = 0.0
+    gravity_tilt_deg: float = 0.0
+    scheduler: str = "plateau"
+    warmup_fraction: float = 0.05
     device: str = "auto"
+
+    def train_kwargs(self, task: str = "regressor") -> dict:
+        """The ``TrainConfig`` fields this budget sets (augmentations for regressors only)."""
+        from ..data.dataset import Augment
+
+        aug = Augment(random_yaw=self.random_yaw, gyro_bias_sigma=self.gyro_bias_sigma,
+                      accel_bias_sigma=self.accel_bias_sigma, gravity_tilt_deg=self.gravity_tilt_deg)
+        return {"epochs": self.epochs, "max_windows_per_epoch": self.max_windows_per_epoch,
+                "max_val_windows": self.max_val_windows, "batch_size": self.batch_size, "lr": self.lr,
+                "window_stride": self.stride, "patience": self.patience, "num_workers": self.num_workers,
+                "scheduler": self.scheduler, "warmup_fraction": self.warmup_fraction,
+                "augment": aug if task == "regressor" else Augment(),
+                "device": "cpu" if self.device == "cpu" else "auto"}
 
 
 @dataclass
@@ -297,10 +321,11 @@ def _check_training(where: str, t: Training) -> None:
 
     if t.device not in ("auto", "cpu", "cuda"):
         raise BenchmarkError(f"{where}: [training] field 'device' is {t.device!r}, expected auto, cpu or cuda")
+    bad = [n for n in ("gyro_bias_sigma", "accel_bias_sigma", "gravity_tilt_deg") if not getattr(t, n) >= 0]
+    if bad:
+        raise BenchmarkError(f"{where}: [training] field '{bad[0]}' is {getattr(t, bad[0])!r}, expected >= 0")
     try:
-        TrainConfig(epochs=t.epochs, max_windows_per_epoch=t.max_windows_per_epoch, max_val_windows=t.max_val_windows,
-                    batch_size=t.batch_size, lr=t.lr, window_stride=t.stride, patience=t.patience,
-                    num_workers=t.num_workers)
+        TrainConfig(**t.train_kwargs())
     except XIONetSimError as exc:
         raise BenchmarkError(f"{where}: [training]: {str(exc).replace('train config: ', '')}") from None
 

@@ -97,9 +97,13 @@ def preset_kwargs(name: str, preset: str = "cpu", **overrides) -> dict:
 
 
 def build(name: str, preset: str = "cpu", **overrides) -> nn.Module:
-    """Instantiate ``name`` with ``preset``'s arguments updated by ``overrides``."""
+    """Instantiate ``name`` with ``preset``'s arguments updated by ``overrides``, with an identity
+    input standardisation (``model.input_norm``, see :mod:`xionet_sim.models.normalize`)."""
+    from .normalize import attach_input_norm
+
     kwargs = preset_kwargs(name, preset, **overrides)
     try:
-        return get(name).factory(**kwargs)
+        model = get(name).factory(**kwargs)
     except TypeError as exc:
         raise ModelError(f"model '{name}' preset '{preset}': bad arguments {sorted(kwargs)} ({exc})") from None
+    return attach_input_norm(model)

@@ -35,9 +35,11 @@ from torch import nn
 
 from ..errors import ModelError
 from . import registry
+from .normalize import VAR_FLOOR, floor_log_var
 
-CHOL_MIN = 1e-4
-"""Floor (m) added to the softplus of a Cholesky diagonal: sigma never collapses to 0."""
+CHOL_MIN = math.sqrt(VAR_FLOOR)
+"""Floor (m) added to the softplus of a Cholesky diagonal: every axis's variance ``sum_j L_ij^2``
+is then at least ``VAR_FLOOR`` = (1 cm)^2, the floor of the diagonal head too."""
 COVARIANCE_KINDS = ("diag", "full")
 
 
@@ -223,12 +225,13 @@ class XIONetExpert(nn.Module):
 def covariance_outputs(out: torch.Tensor, covariance: str) -> dict[str, torch.Tensor]:
     """Split a head's [B, 3 + k] output into displacement and an SPD covariance.
 
-    ``diag``: k = 3 log-variances, ``cov = diag(exp(log_var))``. ``full``: k = 6 Cholesky
+    ``diag``: k = 3 raw log-variances floored by :func:`~.normalize.floor_log_var`,
+    ``cov = diag(exp(log_var))``; both keep a variance >= ``VAR_FLOOR``. ``full``: k = 6 Cholesky
     entries (3 diagonal through softplus + CHOL_MIN, 3 strictly-lower free), ``cov = L L^T``.
     """
     disp = out[:, :3]
     if covariance == "diag":
-        log_var = out[:, 3:6]
+        log_var = floor_log_var(out[:, 3:6])
         return {"disp": disp, "log_var": log_var, "cov": torch.diag_embed(torch.exp(log_var))}
     diag = F.softplus(out[:, 3:6]) + CHOL_MIN
     rows, cols = torch.tril_indices(3, 3, offset=-1, device=out.device)

@@ -22,7 +22,9 @@ from ..data.store import atomic_path
 from ..errors import ModelError
 from ..models import registry
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the state_dict holds the input standardisation (``input_norm.mean/std``, see
+:mod:`xionet_sim.models.normalize`). Format 1 checkpoints load with the identity normalisation."""
 REBUILD_KEYS = ("model", "preset", "overrides", "state_dict")
 
 
@@ -68,13 +70,24 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
     payload = read_checkpoint(path, device)
     model = registry.build(payload["model"], payload["preset"], **payload["overrides"])
     try:
-        model.load_state_dict(payload["state_dict"])
+        load_weights(model, payload)
     except RuntimeError as exc:
         raise ModelError(f"{path}: field 'state_dict' does not match model '{payload['model']}' "
                          f"preset '{payload['preset']}' ({_one_line(exc)})") from None
     model.to(device).eval()
     meta = {k: v for k, v in payload.items() if k != "state_dict"}
     return model, meta
+
+
+def load_weights(model: nn.Module, payload: dict[str, Any]) -> None:
+    """Load ``payload["state_dict"]`` into ``model`` (strictly); a format-1 checkpoint, written
+    before the input standardisation existed, keeps the model's identity ``input_norm`` buffers."""
+    state = dict(payload["state_dict"])
+    if payload.get("format", 0) < 2:
+        for k, v in unwrap(model).state_dict().items():
+            if k.startswith("input_norm."):
+                state.setdefault(k, v)
+    unwrap(model).load_state_dict(state)
 
 
 def _one_line(exc: BaseException, limit: int = 200) -> str:

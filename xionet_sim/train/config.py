@@ -25,7 +25,8 @@ from ..data.dataset import Augment
 from ..errors import ConfigError
 
 TASKS = ("auto", "regressor", "classifier")
-SCHEDULERS = ("plateau", "cosine", "none")
+SCHEDULERS = ("plateau", "cosine", "warmup_cosine", "none")
+MONITORS = ("auto", "val_loss", "val_disp_error_m")
 DEVICES = ("auto", "cpu", "cuda")
 
 
@@ -48,13 +49,22 @@ class TrainConfig:
         loss: ``"auto"`` (regressors with a covariance head: ``huber_gaussian``, the paper's;
             others: ``mse``; classifiers: cross-entropy), or a name from ``models.losses``.
         loss_params: keyword arguments of the loss (``delta``, ``lam``).
-        tlio_detach_epochs: epochs during which ``tlio_nll`` detaches the variance (TLIO: 10).
+        tlio_detach_fraction: share of ``epochs`` (rounded to whole epochs) during which
+            ``tlio_nll`` detaches the variance; 0.1 is TLIO's 10 of the paper's 100 epochs, and a
+            10-epoch run then trains the covariance head from its second epoch.
         optimizer: only ``"adam"`` (the paper's). lr 1e-4, weight_decay 0, batch_size 128,
             epochs 100: the paper's.
-        patience: early-stopping patience in epochs without a better monitored loss (0: off).
-        scheduler: ``"plateau"`` (ReduceLROnPlateau on the monitored loss, ``plateau_factor``
-            0.1, ``plateau_patience`` 10, as RoNIN/TLIO), ``"cosine"`` (to 0 over ``epochs``),
-            or ``"none"``.
+        monitor: what picks ``best.pt`` and drives early stopping and the plateau schedule:
+            ``"val_disp_error_m"`` (mean validation displacement error, what ATE rewards),
+            ``"val_loss"``, or ``"auto"``: the displacement error for regressors, the loss for
+            the classifier. Without a validation split the training loss is monitored.
+        patience: early-stopping patience in epochs without a better monitored value (0: off).
+        scheduler: ``"plateau"`` (ReduceLROnPlateau on the monitored value, ``plateau_factor``
+            0.1, ``plateau_patience`` 10, as RoNIN/TLIO), ``"cosine"`` (to 0 over ``epochs``,
+            stepped per epoch), ``"warmup_cosine"`` (stepped per optimiser step: linear warm-up
+            from 0 over ``warmup_fraction`` of all steps, then cosine decay to 0 at the last
+            step; the schedule for short runs), or ``"none"``.
+        warmup_fraction: share of all optimiser steps spent warming up (``warmup_cosine``), in [0, 1).
         grad_clip: max global gradient norm (0: no clipping; TLIO used 0.1).
         seed: seeds initialisation, shuffling, dropout and augmentation.
         num_workers: DataLoader worker processes (0: load in the training process).
@@ -64,6 +74,9 @@ class TrainConfig:
         device: ``"auto"`` (CUDA when available), ``"cpu"`` or ``"cuda"``.
         deterministic: ``torch.use_deterministic_algorithms`` during training (bit-exact CPU runs).
         augment: window augmentations (``data.dataset.Augment``), training split only.
+        input_norm_windows: training windows (evenly spaced, augmented as in epoch 0) from which
+            a fresh run fits the model's per-channel input standardisation (``model.input_norm``,
+            stored in the checkpoint); 0 keeps the identity (raw inputs, as before format 2).
     """
 
     model: str = "xionet"
@@ -79,14 +92,16 @@ class TrainConfig:
     val_stride: int = 0
     loss: str = "auto"
     loss_params: dict[str, Any] = field(default_factory=dict)
-    tlio_detach_epochs: int = 10
+    tlio_detach_fraction: float = 0.1
     optimizer: str = "adam"
     lr: float = 1e-4
     weight_decay: float = 0.0
     batch_size: int = 128
     epochs: int = 100
+    monitor: str = "auto"
     patience: int = 0
     scheduler: str = "plateau"
+    warmup_fraction: float = 0.05
     plateau_factor: float = 0.1
     plateau_patience: int = 10
     grad_clip: float = 0.0
@@ -97,6 +112,7 @@ class TrainConfig:
     device: str = "auto"
     deterministic: bool = True
     augment: Augment = field(default_factory=Augment)
+    input_norm_windows: int = 2048
 
     def __post_init__(self):
         checks = [
@@ -116,6 +132,10 @@ class TrainConfig:
             (self.max_windows_per_epoch >= 0, "max_windows_per_epoch", ">= 0"),
             (self.max_val_windows >= 0, "max_val_windows", ">= 0"),
             (0 < self.plateau_factor < 1, "plateau_factor", "in (0, 1)"),
+            (self.monitor in MONITORS, "monitor", f"one of {MONITORS}"),
+            (0 <= self.warmup_fraction < 1, "warmup_fraction", "in [0, 1)"),
+            (0 <= self.tlio_detach_fraction <= 1, "tlio_detach_fraction", "in [0, 1]"),
+            (self.input_norm_windows >= 0, "input_norm_windows", ">= 0"),
         ]
         for ok, name, expected in checks:
             if not ok:

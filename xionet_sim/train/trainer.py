@@ -41,7 +41,7 @@ from ..config import to_dict
 from ..data.store import atomic_path, write_json_atomic
 from ..errors import ConfigError, TrainingError
 from ..models import losses, registry
-from .checkpoint import read_checkpoint, save_checkpoint, unwrap
+from .checkpoint import load_weights, read_checkpoint, save_checkpoint, unwrap
 from .config import TrainConfig
 
 INIT_STREAM = 3
@@ -57,11 +57,14 @@ RESUME_FREE_FIELDS = ("epochs", "num_workers", "device")
 
 @dataclass
 class TrainResult:
+    """``best_score``: the best value of ``monitor`` (the history column that chose ``best.pt``)."""
+
     checkpoint: Path
-    best_val_loss: float
+    best_score: float
     history: list[dict[str, Any]] = field(default_factory=list)
     last_checkpoint: Path | None = None
     stopped_early: bool = False
+    monitor: str = "val_loss"
 
 
 # ---- seeding and sampling -------------------------------------------------------------------
@@ -210,7 +213,7 @@ def _platform_count(ds) -> int:
 class _Objective:
     """The task's loss and its validation metrics."""
 
-    def __init__(self, task: str, loss_name: str, params: dict, detach_epochs: int):
+    def __init__(self, task: str, loss_name: str, params: dict, detach_epochs: float):
         self.task, self.loss_name, self.params, self.detach_epochs = task, loss_name, dict(params), detach_epochs
         self.fn = None if task == "classifier" else losses.get_loss(loss_name)
 
@@ -308,25 +311,25 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
             raise ConfigError(f"train config: field 'loss' is '{loss_name}' but model '{config.model}' has no covariance head")
     else:
         loss_name = "cross_entropy"
-    objective = _Objective(task, loss_name, config.loss_params, config.tlio_detach_epochs)
+    objective = _Objective(task, loss_name, config.loss_params, round(config.tlio_detach_fraction * config.epochs))
+    monitor = _monitor_of(config, task, val_ds is not None)
 
+    sampler = EpochSampler(len(train_ds), config.seed, True, config.max_windows_per_epoch, dist_info.rank,
+                           dist_info.world)
+    steps_per_epoch = math.ceil(len(sampler) / config.batch_size)
     torch.manual_seed(epoch_seed(config.seed, 0, INIT_STREAM))  # initialisation
     model = registry.build(config.model, config.preset, **overrides).to(device)
+    if not resume and config.input_norm_windows:
+        fit_input_norm(model, train_ds, config.input_norm_windows)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    if config.scheduler == "plateau":
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=config.plateau_factor,
-                                                               patience=config.plateau_patience)
-    elif config.scheduler == "cosine":
-        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs)
-    else:
-        scheduler = None
+    scheduler = make_scheduler(optimizer, config, steps_per_epoch)
 
-    state = {"epoch": -1, "best_val_loss": math.inf, "best_epoch": -1, "bad_epochs": 0, "history": [],
+    state = {"epoch": -1, "best_score": math.inf, "best_epoch": -1, "bad_epochs": 0, "history": [],
              "stopped_early": False}
     if resume:
         ck = read_checkpoint(last_path, device)
         _check_resumable(ck, config, last_path)
-        unwrap(model).load_state_dict(ck["state_dict"])
+        load_weights(model, ck)
         optimizer.load_state_dict(ck["optimizer"])
         if scheduler is not None and ck.get("scheduler") is not None:
             scheduler.load_state_dict(ck["scheduler"])
@@ -336,8 +339,6 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
     if dist_info.world > 1:
         model = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
 
-    sampler = EpochSampler(len(train_ds), config.seed, True, config.max_windows_per_epoch, dist_info.rank,
-                           dist_info.world)
     val_sampler = EpochSampler(len(val_ds), config.seed, False, config.max_val_windows) if val_ds is not None else None
     meta_common = {"kind": task, "platforms": provenance["platforms"], "config": to_dict(config),
                    "provenance": provenance, "loss": loss_name}
@@ -350,22 +351,22 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
         sampler.set_epoch(epoch)
         if hasattr(train_ds, "set_epoch"):
             train_ds.set_epoch(epoch)
+        lr = optimizer.param_groups[0]["lr"]
+        per_step = scheduler if config.scheduler == "warmup_cosine" else None
         train_loss = _train_epoch(model, _loader(train_ds, sampler, config, epoch), objective, optimizer, config,
-                                  epoch, device, progress and dist_info.main, dist_info)
-        row: dict[str, Any] = {"epoch": epoch, "train_loss": train_loss, "lr": optimizer.param_groups[0]["lr"],
-                               "steps": math.ceil(len(sampler) / config.batch_size)}  # optimiser steps this epoch
+                                  epoch, device, progress and dist_info.main, dist_info, per_step)
+        row: dict[str, Any] = {"epoch": epoch, "train_loss": train_loss, "lr": lr,  # lr at the epoch's start
+                               "steps": steps_per_epoch}  # optimiser steps this epoch
         if val_ds is not None:
             row.update(evaluate(model, _loader(val_ds, val_sampler, config, epoch), objective, epoch, device))
-            monitored = row["val_loss"]
-        else:
-            monitored = train_loss
+        monitored = row[monitor]
         if isinstance(scheduler, torch.optim.lr_scheduler.ReduceLROnPlateau):
             scheduler.step(monitored)
-        elif scheduler is not None:
+        elif scheduler is not None and per_step is None:
             scheduler.step()
-        improved = monitored < state["best_val_loss"]
+        improved = monitored < state["best_score"]
         if improved:
-            state.update(best_val_loss=monitored, best_epoch=epoch, bad_epochs=0)
+            state.update(best_score=monitored, best_epoch=epoch, bad_epochs=0)
         else:
             state["bad_epochs"] += 1
         if config.patience and state["bad_epochs"] >= config.patience:
@@ -386,8 +387,52 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
                 _print_epoch(row)
         if dist_info.world > 1:
             dist.barrier()
-    return TrainResult(checkpoint=best_path, best_val_loss=float(state["best_val_loss"]), history=state["history"],
-                       last_checkpoint=last_path, stopped_early=bool(state["stopped_early"]))
+    return TrainResult(checkpoint=best_path, best_score=float(state["best_score"]), history=state["history"],
+                       last_checkpoint=last_path, stopped_early=bool(state["stopped_early"]), monitor=monitor)
+
+
+def _monitor_of(config: TrainConfig, task: str, has_val: bool) -> str:
+    """The history column that picks ``best.pt`` (see ``TrainConfig.monitor``)."""
+    if not has_val:
+        return "train_loss"
+    if config.monitor == "auto":
+        return "val_disp_error_m" if task == "regressor" else "val_loss"
+    if config.monitor == "val_disp_error_m" and task != "regressor":
+        raise ConfigError(f"train config: field 'monitor' is 'val_disp_error_m' but a {task} has no displacement")
+    return config.monitor
+
+
+def warmup_cosine_factor(step: int, total: int, warmup: int) -> float:
+    """LR multiplier at optimiser step ``step`` of ``total``: linear from 1/(warmup+1) up to 1
+    over the first ``warmup`` steps, then a cosine from 1 down to 0 at step ``total``."""
+    if step < warmup:
+        return (step + 1) / (warmup + 1)
+    span = max(total - warmup, 1)
+    return 0.5 * (1.0 + math.cos(math.pi * min(step - warmup, span) / span))
+
+
+def make_scheduler(optimizer, config: TrainConfig, steps_per_epoch: int):
+    """The LR schedule of ``config.scheduler`` (None for ``"none"``)."""
+    if config.scheduler == "plateau":
+        return torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=config.plateau_factor,
+                                                          patience=config.plateau_patience)
+    if config.scheduler == "cosine":
+        return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs)
+    if config.scheduler == "warmup_cosine":
+        total = config.epochs * steps_per_epoch
+        warmup = int(config.warmup_fraction * total)
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: warmup_cosine_factor(step, total, warmup))
+    return None
+
+
+@torch.no_grad()
+def fit_input_norm(model: nn.Module, ds: Dataset, max_windows: int) -> None:
+    """Fit ``model.input_norm`` on up to ``max_windows`` evenly spaced training windows (as the
+    network sees them in epoch 0, augmentation included)."""
+    if hasattr(ds, "set_epoch"):
+        ds.set_epoch(0)
+    idx = EpochSampler(len(ds), 0, shuffle=False, max_items=max_windows).indices()
+    unwrap(model).input_norm.fit(torch.stack([torch.as_tensor(ds[i]["x"]) for i in idx]))
 
 
 def _print_epoch(row: dict[str, Any]) -> None:
@@ -416,7 +461,9 @@ def _plain(v):
     return v
 
 
-def _train_epoch(model, loader, objective, optimizer, config, epoch, device, show, dist_info: _Dist) -> float:
+def _train_epoch(model, loader, objective, optimizer, config, epoch, device, show, dist_info: _Dist,
+                 step_scheduler=None) -> float:
+    """One pass over ``loader``; ``step_scheduler`` (a per-step LR schedule) steps after every update."""
     from tqdm import tqdm
 
     model.train()
@@ -433,6 +480,8 @@ def _train_epoch(model, loader, objective, optimizer, config, epoch, device, sho
         if config.grad_clip > 0:
             nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         optimizer.step()
+        if step_scheduler is not None:
+            step_scheduler.step()
         n = batch["x"].shape[0]
         total += loss.detach().double().cpu() * n
         count += n

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import torch
 
+from ..normalize import floor_log_var
+
 WINDOW = 200
 """Samples per window (1 s at 200 Hz), the project-wide input length."""
 RATE_HZ = 200.0
@@ -36,5 +38,10 @@ def velocity_to_displacement(vel: torch.Tensor, window_s: float = WINDOW_S) -> t
 
 
 def diagonal_output(disp: torch.Tensor, log_var: torch.Tensor) -> dict[str, torch.Tensor]:
-    """The output dict of an uncertainty model: displacement, per-axis log-variance, diagonal SPD covariance."""
+    """The output dict of an uncertainty model: displacement, per-axis log-variance, diagonal SPD covariance.
+
+    ``log_var`` is the head's raw output; it is floored (:func:`~..normalize.floor_log_var`, a
+    variance of at least (1 cm)^2) before the loss, the covariance and the EKF see it.
+    """
+    log_var = floor_log_var(log_var)
     return {"disp": disp, "log_var": log_var, "cov": torch.diag_embed(torch.exp(log_var))}

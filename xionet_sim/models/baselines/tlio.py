@@ -6,7 +6,8 @@ for the layout: the same 1-D ResNet-18 backbone as RoNIN (stem conv k7 s2 + max-
 128*7 -> 512 -> 512 -> 3, ReLU, dropout 0.5), one for the displacement and one for the per-axis
 log standard deviation. TLIO's output is already the 3-D displacement over the window, so nothing
 changes there; we return ``log_var = 2 log_sigma`` and the diagonal covariance ``diag(exp(log_var))``.
-The log-sigma is not clamped in the network (TLIO does not either); losses and the EKF see it raw.
+The log-sigma is not clamped in the network (TLIO does not either); the shared output adds a smooth
+variance floor of (1 cm)^2 (``models.normalize.VAR_FLOOR``) before losses and the EKF see it.
 """
 
 from __future__ import annotations
