@@ -34,6 +34,14 @@ def fake(monkeypatch, tmp_path):
     return lambda: log.read_text().split() if log.exists() else []
 
 
+@pytest.fixture(scope="module")
+def training_store(tmp_path_factory):
+    """helpers.make_training_store, once per test module: two training sequences, one validation."""
+    from helpers import make_training_store
+
+    return make_training_store(tmp_path_factory.mktemp("data") / "store")
+
+
 @pytest.fixture
 def synthetic_sequence():
     from helpers import make_sequence

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import make_training_store
 
 from xionet_sim.cli import main as cli_main
 from xionet_sim.data.dataset import Augment, WindowDataset
@@ -26,8 +25,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def store(tmp_path_factory):
-    return make_training_store(tmp_path_factory.mktemp("data") / "store")
+def store(training_store):
+    return training_store
 
 
 def _config(store, **kw) -> TrainConfig:

@@ -9,7 +9,7 @@ from itertools import pairwise
 
 import pytest
 import torch
-from helpers import make_training_store
+from test_train import _config as _train_config
 
 from xionet_sim.data.dataset import Augment
 from xionet_sim.errors import BenchmarkError, ConfigError
@@ -25,19 +25,13 @@ from xionet_sim.train.trainer import _monitor_of, _Objective, train, warmup_cosi
 torch.set_num_threads(1)
 
 
-@pytest.fixture(scope="module")
-def store(tmp_path_factory):
-    return make_training_store(tmp_path_factory.mktemp("data") / "store")
-
-
 def _config(store, **kw) -> TrainConfig:
-    base = {"model": "xionet", "preset": "cpu", "data": (str(store.root),), "epochs": 2, "batch_size": 16,
-            "max_windows_per_epoch": 32, "val_stride": 50, "lr": 1e-3, "seed": 3, "augment": Augment(random_yaw=True)}
-    return TrainConfig(**{**base, **kw})
+    """test_train's tiny xionet run, shorter."""
+    return _train_config(store, **{"epochs": 2, "max_windows_per_epoch": 32, **kw})
 
 
-def test_input_norm_is_fitted_stored_and_applied_after_reload(store, tmp_path):
-    result = train(_config(store, epochs=1), tmp_path / "run", progress=False)
+def test_input_norm_is_fitted_stored_and_applied_after_reload(training_store, tmp_path):
+    result = train(_config(training_store, epochs=1), tmp_path / "run", progress=False)
     model, meta = load_checkpoint(result.checkpoint)
     assert meta["format"] == 2
     mean, std = model.input_norm.mean.squeeze(1), model.input_norm.std.squeeze(1)
@@ -50,7 +44,7 @@ def test_input_norm_is_fitted_stored_and_applied_after_reload(store, tmp_path):
         model.input_norm.std.fill_(1.0)
         raw = model(x)["disp"]
     assert not torch.allclose(normalised, raw)  # the buffers are applied in forward
-    off = train(_config(store, epochs=1, input_norm_windows=0), tmp_path / "off", progress=False)
+    off = train(_config(training_store, epochs=1, input_norm_windows=0), tmp_path / "off", progress=False)
     plain, _ = load_checkpoint(off.checkpoint)
     assert torch.equal(plain.input_norm.mean, torch.zeros(6, 1)) and torch.equal(plain.input_norm.std, torch.ones(6, 1))
 
@@ -74,19 +68,19 @@ def test_format_1_checkpoint_loads_with_identity_normalisation(tmp_path):
         load_checkpoint(path)
 
 
-def test_warmup_cosine_shape_and_per_step_lr(store, tmp_path):
+def test_warmup_cosine_shape_and_per_step_lr(training_store, tmp_path):
     f = [warmup_cosine_factor(s, 100, 10) for s in range(100)]
     assert f[0] == pytest.approx(1 / 11) and f[9] == pytest.approx(10 / 11) and f[10] == pytest.approx(1.0)
     assert all(a < b for a, b in pairwise(f[:11])) and all(a >= b for a, b in pairwise(f[10:]))
     assert f[55] == pytest.approx(0.5) and f[-1] < 1e-3
     # in training: lr per epoch start rises through the warm-up, then decays (steps, not epochs)
-    result = train(_config(store, epochs=4, scheduler="warmup_cosine", warmup_fraction=0.3), tmp_path / "w",
+    result = train(_config(training_store, epochs=4, scheduler="warmup_cosine", warmup_fraction=0.3), tmp_path / "w",
                    progress=False)
     lrs = [r["lr"] for r in result.history]  # 2 steps/epoch, 8 steps, 2 warm-up steps
     assert lrs[0] == pytest.approx(1e-3 / 3) and lrs[1] == pytest.approx(1e-3)  # steps 0 and 2
     assert lrs[2] == pytest.approx(1e-3 * 0.5 * (1 + math.cos(math.pi * 2 / 6))) and lrs[2] > lrs[3]
     with pytest.raises(ConfigError, match="warmup_fraction"):
-        _config(store, warmup_fraction=1.0)
+        _config(training_store, warmup_fraction=1.0)
 
 
 def test_covariance_heads_have_a_variance_floor():
@@ -102,23 +96,23 @@ def test_covariance_heads_have_a_variance_floor():
     assert torch.allclose(big, torch.full_like(big, 2.0), atol=1e-3)  # far above the floor: unchanged
 
 
-def test_best_checkpoint_is_chosen_by_val_disp_error(store, tmp_path):
+def test_best_checkpoint_is_chosen_by_val_disp_error(training_store, tmp_path):
     for monitor, column in (("auto", "val_disp_error_m"), ("val_loss", "val_loss")):
-        result = train(_config(store, epochs=4, lr=3e-3, monitor=monitor), tmp_path / monitor, progress=False)
+        result = train(_config(training_store, epochs=4, lr=3e-3, monitor=monitor), tmp_path / monitor, progress=False)
         values = [r[column] for r in result.history]
         best = read_checkpoint(result.checkpoint)["epoch"]
         assert result.monitor == column and best == values.index(min(values)) and result.best_score == min(values)
-    assert _monitor_of(_config(store), "regressor", True) == "val_disp_error_m"
-    assert _monitor_of(_config(store), "classifier", True) == "val_loss"
-    assert _monitor_of(_config(store), "regressor", False) == "train_loss"
+    assert _monitor_of(_config(training_store), "regressor", True) == "val_disp_error_m"
+    assert _monitor_of(_config(training_store), "classifier", True) == "val_loss"
+    assert _monitor_of(_config(training_store), "regressor", False) == "train_loss"
     with pytest.raises(ConfigError, match="monitor"):
-        _monitor_of(_config(store, monitor="val_disp_error_m"), "classifier", True)
+        _monitor_of(_config(training_store, monitor="val_disp_error_m"), "classifier", True)
     with pytest.raises(ConfigError, match="monitor"):
-        _config(store, monitor="ate")
+        _config(training_store, monitor="ate")
 
 
-def test_tlio_variance_detach_is_relative_to_the_epochs(store, tmp_path):
-    result = train(_config(store, model="tlio", loss="tlio_nll", epochs=3, tlio_detach_fraction=0.5), tmp_path / "t",
+def test_tlio_variance_detach_is_relative_to_the_epochs(training_store, tmp_path):
+    result = train(_config(training_store, model="tlio", loss="tlio_nll", epochs=3, tlio_detach_fraction=0.5), tmp_path / "t",
                    progress=False)
     assert len(result.history) == 3
     detach = round(0.5 * 3)  # what the trainer passes on: epochs 0 and 1 detached
@@ -128,7 +122,7 @@ def test_tlio_variance_detach_is_relative_to_the_epochs(store, tmp_path):
         obj({"disp": torch.zeros(4, 3, requires_grad=True), "log_var": log_var}, {"y": torch.full((4, 3), 2.0)}, epoch).backward()
         assert (log_var.grad is None or not log_var.grad.abs().sum()) == frozen, epoch
     with pytest.raises(ConfigError, match="tlio_detach_fraction"):
-        _config(store, tlio_detach_fraction=1.5)
+        _config(training_store, tlio_detach_fraction=1.5)
 
 
 def test_suite_training_exposes_augmentation_and_schedule(tmp_path):
