@@ -77,6 +77,8 @@ class TrainConfig:
         input_norm_windows: training windows (evenly spaced, augmented as in epoch 0) from which
             a fresh run fits the model's per-channel input standardisation (``model.input_norm``,
             stored in the checkpoint); 0 keeps the identity (raw inputs, as before format 2).
+            Regressors only: the classifier keeps the identity (its first BatchNorm standardises
+            already, and a fitted input cost it accuracy in test_models_classifier_sim).
     """
 
     model: str = "xionet"

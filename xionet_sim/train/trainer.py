@@ -319,7 +319,7 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
     steps_per_epoch = math.ceil(len(sampler) / config.batch_size)
     torch.manual_seed(epoch_seed(config.seed, 0, INIT_STREAM))  # initialisation
     model = registry.build(config.model, config.preset, **overrides).to(device)
-    if not resume and config.input_norm_windows:
+    if not resume and config.input_norm_windows and task == "regressor":  # see TrainConfig.input_norm_windows
         fit_input_norm(model, train_ds, config.input_norm_windows)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = make_scheduler(optimizer, config, steps_per_epoch)
