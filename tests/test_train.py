@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import make_training_store
 
 from xionet_sim.cli import main as cli_main
 from xionet_sim.data.dataset import Augment, WindowDataset
@@ -26,8 +25,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def store(tmp_path_factory):
-    return make_training_store(tmp_path_factory.mktemp("data") / "store")
+def store(training_store):
+    return training_store
 
 
 def _config(store, **kw) -> TrainConfig:
@@ -83,7 +82,7 @@ def test_resumed_run_equals_uninterrupted_run(store, tmp_path):
     for k in a:
         assert torch.equal(a[k], b[k]), k
     assert [r["train_loss"] for r in full.history] == [r["train_loss"] for r in again.history]
-    assert full.best_val_loss == again.best_val_loss
+    assert full.best_score == again.best_score
     # and the run actually trained: the weights moved and differ from another seed's run
     other = train(_config(store, seed=4), tmp_path / "other", progress=False, datasets=_datasets(store, cfg))
     c = read_checkpoint(other.last_checkpoint)["state_dict"]
