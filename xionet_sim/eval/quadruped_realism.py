@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..data.sequence import ImuSequence, resample
-from .realism import welch
+from .realism import relative_error, tolerance_checks, tolerance_limits, welch
 
 ANALYSIS_RATE_HZ = 200.0
 """Both sides are resampled to this rate; the vibration band needs at least 100 Hz."""
@@ -102,20 +102,16 @@ def quadruped_stats(seqs: list[ImuSequence]) -> QuadrupedStats:
 
 def compare(real: QuadrupedStats, sim: QuadrupedStats) -> dict:
     """Relative error and pass/fail of every figure."""
-    rel = {}
-    for k in FIGURES:
-        r, s = getattr(real, k), getattr(sim, k)
-        rel[k] = float((s - r) / r) if r != 0 else float("inf")
-    checks = {f"{k}_within_{int(TOLERANCE * 100)}pct": bool(abs(v) <= TOLERANCE) for k, v in rel.items()}
+    rel = {k: relative_error(getattr(sim, k), getattr(real, k)) for k in FIGURES}
+    checks = tolerance_checks(rel, TOLERANCE)
     return {"real": real.summary(), "sim": sim.summary(), "relative_error": rel, "checks": checks,
             "passed": all(checks.values())}
 
 
 def limits() -> dict:
     """The checks of :func:`compare`, in words (written into every report)."""
-    tol = int(TOLERANCE * 100)
     return {
-        **{f"{k}_within_{tol}pct": f"simulated {k} within +-{tol} % of the real one" for k in FIGURES},
+        **tolerance_limits(FIGURES, TOLERANCE),
         "analysis": (f"both sides resampled to {ANALYSIS_RATE_HZ:.0f} Hz; dominant |accel| frequency in "
                      f"{GAIT_BAND_HZ[0]}-{GAIT_BAND_HZ[1]} Hz; vibration share: variance of |accel| in "
                      f"{VIBRATION_BAND_HZ[0]:.0f}-{VIBRATION_BAND_HZ[1]:.0f} Hz over its total"),

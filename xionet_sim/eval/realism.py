@@ -171,21 +171,31 @@ def imu_stats(seqs: list[ImuSequence]) -> ImuStats:
     )
 
 
-def _rel(sim: float, real: float) -> float:
+def relative_error(sim: float, real: float) -> float:
     return float((sim - real) / real) if real != 0 else float("inf")
+
+
+def tolerance_checks(rel: dict[str, float], tolerance: float) -> dict[str, bool]:
+    """``{"<figure>_within_<tol>pct": passed}`` for relative errors ``rel``."""
+    return {f"{k}_within_{int(tolerance * 100)}pct": bool(abs(v) <= tolerance) for k, v in rel.items()}
+
+
+def tolerance_limits(figures, tolerance: float, label=lambda k: k) -> dict[str, str]:
+    """The words of :func:`tolerance_checks` for a report's ``limits``."""
+    tol = int(tolerance * 100)
+    return {f"{k}_within_{tol}pct": f"simulated {label(k)} within +-{tol} % of the real one" for k in figures}
 
 
 def compare_mode(real: ImuStats, sim: ImuStats) -> dict:
     """Numbers and pass/fail of one carrying mode."""
     lo, hi = real.peak_range_hz
     rel = {
-        "accel_p5": _rel(sim.accel_pct[0], real.accel_pct[0]),
-        "accel_p95": _rel(sim.accel_pct[2], real.accel_pct[2]),
-        "gyro_p5": _rel(sim.gyro_pct[0], real.gyro_pct[0]),
-        "gyro_p95": _rel(sim.gyro_pct[2], real.gyro_pct[2]),
+        "accel_p5": relative_error(sim.accel_pct[0], real.accel_pct[0]),
+        "accel_p95": relative_error(sim.accel_pct[2], real.accel_pct[2]),
+        "gyro_p5": relative_error(sim.gyro_pct[0], real.gyro_pct[0]),
+        "gyro_p95": relative_error(sim.gyro_pct[2], real.gyro_pct[2]),
     }
-    checks = {"step_peak_in_real_range": bool(lo <= sim.step_peak_hz <= hi)}
-    checks.update({f"{k}_within_{int(PERCENTILE_TOLERANCE * 100)}pct": bool(abs(v) <= PERCENTILE_TOLERANCE) for k, v in rel.items()})
+    checks = {"step_peak_in_real_range": bool(lo <= sim.step_peak_hz <= hi), **tolerance_checks(rel, PERCENTILE_TOLERANCE)}
     return {
         "real": real.summary(),
         "sim": sim.summary(),
@@ -200,13 +210,12 @@ def compare_mode(real: ImuStats, sim: ImuStats) -> dict:
 
 def limits() -> dict:
     """The checks of :func:`compare_mode`, in words and numbers (written into every report)."""
-    tol = int(PERCENTILE_TOLERANCE * 100)
     return {
         "step_peak_in_real_range": (f"simulated |accel| peak in {STEP_BAND_HZ[0]}-{STEP_BAND_HZ[1]} Hz inside the real "
                                     f"{RANGE_PERCENTILES[0]}th-{RANGE_PERCENTILES[1]}th percentile of {WINDOW_S:.0f} s "
                                     f"window peaks, widened by {RANGE_MARGIN_HZ:.2f} Hz"),
-        **{f"{k}_within_{tol}pct": f"simulated {k.replace('_p', ' p')} within +-{tol} % of the real one"
-           for k in ("accel_p5", "accel_p95", "gyro_p5", "gyro_p95")},
+        **tolerance_limits(("accel_p5", "accel_p95", "gyro_p5", "gyro_p95"), PERCENTILE_TOLERANCE,
+                           lambda k: k.replace("_p", " p")),
         "analysis": f"both sides resampled to {ANALYSIS_RATE_HZ:.0f} Hz; |accel| in m/s^2, |gyro| in rad/s",
     }
 
