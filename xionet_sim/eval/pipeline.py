@@ -144,9 +144,14 @@ LEVER_VAR_M2 = 0.01
 body vs the phone): the phone-minus-body displacement over 1 s has a standard deviation of
 0.06-0.17 m per axis on simulated walks. Without it the filter, fed the body's TRUE
 displacements (oracle rung b), diverged on 4 of 4 simulated 120 s pedestrian sequences (2 of
-3, seeds 1000-1002, once the gyro-bias prior was capped); with it none diverged (ATE 1.2-15 m:
-the lever is not white noise, so this keeps the filter honest rather than accurate; a lever
-state or a phone-displacement target is the real fix)."""
+3, seeds 1000-1002, once the gyro-bias prior was capped); with it none diverged.
+
+Why the body stays the measured point (issue 12 item 5; ``benchmarks/bench_pedestrian_target.py``,
+5 placements x 3 seeds x 120 s): with an error-free IMU, feeding the body's displacement costs
+0.14-3.35 m ATE (median ~0.4) while feeding the phone's and scoring on the body carries the
+phone-body offset, 0.35-0.63 m RMS, into every number (median ~0.5); with the phone preset both
+are 0.6-30 m and within 10 % of each other on most sequences: the sensor's gyro errors, not the
+measurement model, decide. A lever state is the fix once the sensor's share is down."""
 
 
 @dataclass
