@@ -148,8 +148,8 @@ displacements (oracle rung b), diverged on 4 of 4 simulated 120 s pedestrian seq
 
 Why the body stays the measured point (issue 12 item 5; ``benchmarks/bench_pedestrian_target.py``,
 5 placements x 3 seeds x 120 s): with an error-free IMU, feeding the body's displacement costs
-0.14-3.35 m ATE (median ~0.4) while feeding the phone's and scoring on the body carries the
-phone-body offset, 0.35-0.63 m RMS, into every number (median ~0.5); with the phone preset both
+0.14-3.35 m ATE (median 0.51) while feeding the phone's and scoring on the body carries the
+phone-body offset, 0.35-0.63 m RMS, into every number (median 0.54); with the phone preset both
 are 0.6-30 m and within 10 % of each other on most sequences: the sensor's gyro errors, not the
 measurement model, decide. A lever state is the fix once the sensor's share is down."""
 
