@@ -115,7 +115,6 @@ def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None
     preset; ``limits``: what the checks require)."""
     from ..data import formats
     from ..data.formats import tyrex
-    from ..data.store import atomic_path, write_json_atomic
     from ..sim import placements as plc
 
     if duration is not None and duration < 20.0:
@@ -166,8 +165,6 @@ def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None
     per_phone = {k: v for k, v in by_phone.items() if v is not results[k.split("/")[0]]}
     if per_phone:  # modes recorded with several phone models
         table += "\n\nper phone model:\n" + realism.format_table(per_phone)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     report = {"config": {"real": str(real_root), "seed": seed, "duration_s": duration, "people": people, "imu": imu,
                          "scenario": scenario, "modes": sorted(wanted) if wanted else None,
                          "analysis_rate_hz": realism.ANALYSIS_RATE_HZ,
@@ -178,17 +175,28 @@ def run(real_root: Path, out: Path, seed: int = 0, duration: float | None = None
               "modes_passed": sorted(m for m, r in results.items() if r["passed"]),
               "modes_failed": sorted(m for m, r in results.items() if not r["passed"]),
               "all_passed": all(r["passed"] for r in results.values())}
+    _write_report(out, report, table, json_path, plot=lambda path: realism.plot(results, stats_by_mode, path))
+    print(f"realism: {len(report['modes_passed'])}/{len(results)} modes pass")
+    return report
+
+
+def _write_report(out: Path, report: dict, table: str, json_path: Path | None, plot=None) -> None:
+    """``realism.json`` (and a copy at ``json_path``), ``realism.png`` when ``plot(path)`` draws
+    one, and ``realism.txt``, each written atomically into ``out``; the table printed."""
+    from ..data.store import atomic_path, write_json_atomic
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "realism.json", report)
     if json_path is not None:
         Path(json_path).parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic(Path(json_path), report)
-    with atomic_path(out / "realism.png", suffix=".png") as tmp:
-        realism.plot(results, stats_by_mode, tmp)
+    if plot is not None:
+        with atomic_path(out / "realism.png", suffix=".png") as tmp:
+            plot(tmp)
     with atomic_path(out / "realism.txt") as tmp:
         tmp.write_text(table + "\n")
     print(table)
-    print(f"realism: {len(report['modes_passed'])}/{len(results)} modes pass")
-    return report
 
 
 def _read_any(path: Path, progress) -> list:
@@ -216,7 +224,6 @@ def run_quadruped(real_path: Path, out: Path, robot: str = "go2", sim_store: Pat
                   imu: str = "auto", gait: str = "trot", terrain: str = "flat", scenario: str = "forward",
                   progress=print, json_path: Path | None = None) -> dict:
     """Compare a legged robot's trunk IMU, real against simulated; write and return the report."""
-    from ..data.store import atomic_path, write_json_atomic
     from ..eval import quadruped_realism as qr
     from ..sim.generate import DEFAULT_IMU
     from ..sim.quadruped import check_options, simulate_sequence
@@ -247,15 +254,7 @@ def run_quadruped(real_path: Path, out: Path, robot: str = "go2", sim_store: Pat
     report = {"config": {"real": str(real_path), "platform": "quadruped", "seed": seed, "sequences": sequences},
               "limits": qr.limits(), "quadruped": result, "all_passed": result["passed"]}
     table = qr.format_table(result) + "\n" + realism.format_limits(report["limits"])
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "realism.json", report)
-    if json_path is not None:
-        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(Path(json_path), report)
-    with atomic_path(out / "realism.txt") as tmp:
-        tmp.write_text(table + "\n")
-    print(table)
+    _write_report(out, report, table, json_path)
     print(f"realism: {sum(result['checks'].values())}/{len(result['checks'])} quadruped figures pass")
     return report
 

@@ -61,9 +61,8 @@ GO1_TROT = QuadrupedStats(n_sequences=1, duration_s=25.0, accel_p5=5.97, accel_p
 reference of ``benchmarks/bench_quadruped_realism.py`` where no recording is at hand."""
 
 
-def vibration_share(x: np.ndarray, rate: float = ANALYSIS_RATE_HZ, band=VIBRATION_BAND_HZ) -> float:
-    """Fraction of the variance of ``x`` (Welch PSD integral) inside ``band``."""
-    f, p = welch(x, rate)
+def vibration_share(f: np.ndarray, p: np.ndarray, band=VIBRATION_BAND_HZ) -> float:
+    """Fraction of the variance that a Welch PSD ``p`` over frequencies ``f`` holds inside ``band``."""
     total = float(p[f > 0].sum())
     return float(p[(f >= band[0]) & (f <= band[1])].sum()) / total if total > 0 else 0.0
 
@@ -88,7 +87,7 @@ def quadruped_stats(seqs: list[ImuSequence]) -> QuadrupedStats:
         gyr.append(g)
         f, p = welch(a, ANALYSIS_RATE_HZ)
         spectra.append(np.interp(SPECTRUM_GRID_HZ, f, p))
-        shares.append(vibration_share(a))
+        shares.append(vibration_share(f, p))
     w = np.array([len(a) for a in acc], dtype=float)
     a_all, g_all = np.concatenate(acc), np.concatenate(gyr)
     ap = np.percentile(a_all, ACCEL_PERCENTILES)

@@ -213,7 +213,7 @@ def _platform_count(ds) -> int:
 class _Objective:
     """The task's loss and its validation metrics."""
 
-    def __init__(self, task: str, loss_name: str, params: dict, detach_epochs: float):
+    def __init__(self, task: str, loss_name: str, params: dict, detach_epochs: int):
         self.task, self.loss_name, self.params, self.detach_epochs = task, loss_name, dict(params), detach_epochs
         self.fn = None if task == "classifier" else losses.get_loss(loss_name)
 
@@ -323,6 +323,7 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
         fit_input_norm(model, train_ds, config.input_norm_windows)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = make_scheduler(optimizer, config, steps_per_epoch)
+    per_step = scheduler if config.scheduler == "warmup_cosine" else None  # stepped by _train_epoch
 
     state = {"epoch": -1, "best_score": math.inf, "best_epoch": -1, "bad_epochs": 0, "history": [],
              "stopped_early": False}
@@ -352,7 +353,6 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
         if hasattr(train_ds, "set_epoch"):
             train_ds.set_epoch(epoch)
         lr = optimizer.param_groups[0]["lr"]
-        per_step = scheduler if config.scheduler == "warmup_cosine" else None
         train_loss = _train_epoch(model, _loader(train_ds, sampler, config, epoch), objective, optimizer, config,
                                   epoch, device, progress and dist_info.main, dist_info, per_step)
         row: dict[str, Any] = {"epoch": epoch, "train_loss": train_loss, "lr": lr,  # lr at the epoch's start
