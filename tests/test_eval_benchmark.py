@@ -86,6 +86,40 @@ def test_changed_stage_is_redone(tiny_run, tmp_path):
     assert any(m.startswith("[eval") for m in logs)
 
 
+def test_workers_change_the_wall_time_not_the_numbers(tiny_run, tmp_path):
+    """A suite's ``workers`` = 2 trains its models, then scores its sequences, two at a time in
+    separate processes, each pinned to threads // workers: the checkpoints and every score equal
+    those of one worker on that many threads, bit for bit. The thread count is in the cache keys:
+    the tiny run (2 threads, 1 worker) is not reused."""
+    import shutil
+
+    import torch
+
+    from xionet_sim.eval.benchmark import run_suite
+    from xionet_sim.train.checkpoint import read_checkpoint
+
+    out, first, _ = tiny_run
+    runs = {}
+    for workers, threads in ((2, 2), (1, 1)):
+        run = tmp_path / f"w{workers}"
+        shutil.copytree(out / "cache" / "data", run / "cache" / "data")  # the same stores, not made again
+        logs = []
+        res = run_suite(tiny_suite(workers=workers), run, log=logs.append, progress=False, threads=threads)
+        assert sum("(worker, 1 thread(s))" in m for m in logs) == (2 if workers == 2 else 0)
+        assert not any("cached" in m for m in logs if m.startswith("[train]"))
+        assert all(m["threads"] == 1 for m in res["models"].values())
+        runs[workers] = (run, res)
+    key = lambda rows: sorted((r["method"], r["sequence"], repr(r["ate"]), repr(r["rte"]), repr(r["drift_pct"]))
+                              for r in rows)
+    (r2, res2), (r1, res1) = runs[2], runs[1]
+    assert key(res2["rows"]) == key(res1["rows"]) and len(res2["rows"]) == len(first["rows"])
+    assert [r["method"] for r in res2["rows"]] == [r["method"] for r in res1["rows"]]  # same order too
+    for label, m in res2["models"].items():
+        a = read_checkpoint(r2 / m["checkpoint"])["state_dict"]
+        b = read_checkpoint(r1 / res1["models"][label]["checkpoint"])["state_dict"]
+        assert all(torch.equal(a[k], b[k]) for k in a), label
+
+
 def test_odometry_env_matches_harness(tiny_run):
     """Scoring a model through Odometry-v0 gives the harness's network-only numbers."""
     import xionet_sim.envs  # noqa: F401

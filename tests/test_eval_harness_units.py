@@ -39,6 +39,23 @@ def test_bad_suite_names_file_and_field(tmp_path):
     assert (SUITE_DIR / "quick.toml").is_file()
 
 
+def test_sim_splits_and_seed_clashes_are_checked(tmp_path):
+    """A [[sim]] set's split fractions reach the generator's check; two sets of one platform and
+    seed would hold the same sequences (a training set leaking into a test set) and are refused."""
+    head = 'name = "x"\n[expert]\nmodel = "xionet"\n'
+    sim = '[[sim]]\nname = "{n}"\nplatform = "go2"\nseed = {k}\nsplits = {sp}\n'
+    f = tmp_path / "s.toml"
+    f.write_text(head + sim.format(n="test", k=1, sp="[0.0, 0.0, 1.0]") + sim.format(n="train", k=2, sp="[0.85, 0.15, 0.0]"))
+    suite = load_suite(str(f))
+    assert [d.splits for d in suite.sim] == [[0.0, 0.0, 1.0], [0.85, 0.15, 0.0]]
+    f.write_text(head + sim.format(n="a", k=1, sp="[0.5, 0.5, 0.5]"))
+    with pytest.raises(BenchmarkError, match=r"'a'.*splits"):
+        load_suite(str(f))
+    f.write_text(head + sim.format(n="a", k=3, sp="[0.0, 0.0, 1.0]") + sim.format(n="b", k=3, sp="[1.0, 0.0, 0.0]"))
+    with pytest.raises(BenchmarkError, match="go2 seed 3"):
+        load_suite(str(f))
+
+
 def test_content_key_and_cache(tmp_path):
     assert content_key({"a": 1, "b": 2}) == content_key({"b": 2, "a": 1})
     assert content_key({"a": 1}) != content_key({"a": 2})

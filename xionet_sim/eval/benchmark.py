@@ -84,6 +84,96 @@ class TrainedModel:
     fixed_cov: np.ndarray | None
     seconds: float
     history: list = field(default_factory=list)
+    threads: int | None = None  # intra-op threads it trained with (None: not recorded, an older cache)
+
+
+@dataclass
+class TrainJob:
+    """One model the suite trains: its label, what it is and the stores it learns from."""
+
+    label: str
+    spec: ModelSpec
+    refs: list[DataRef]
+    task: str = "regressor"
+    platforms: list[str] | None = None
+
+
+@dataclass
+class EvalTask:
+    """One method scored on one test sequence; ``runner(seq) -> (TrajectoryResult, extra)``."""
+
+    method: str
+    key_parts: list
+    ref: DataRef
+    name: str
+    runner: object
+    group: str
+
+
+_FORKED: tuple | None = None
+"""(harness, tasks) that forked scoring workers inherit (closures cannot be pickled)."""
+
+
+def _outcome_forked(k: int) -> tuple:
+    h, tasks = _FORKED
+    return h.outcome(tasks[k])
+
+
+def train_stage(cfg, d: Path, data: list[str], task: str, threads: int, progress: bool = False) -> dict:
+    """Train ``cfg`` into ``d`` and return the stage's metadata (checkpoint, seconds, the fixed
+    covariance a model without a covariance head is scored with, history, threads). Module-level
+    so that a worker process can run it; the runtime is pinned to ``threads`` while it trains."""
+    from ..train.checkpoint import load_checkpoint
+    from ..train.trainer import train
+
+    with pinned_runtime(threads):
+        t0 = time.perf_counter()
+        result = train(cfg, d, resume=(d / "last.pt").is_file(), progress=progress)
+        seconds = time.perf_counter() - t0
+        fixed = None
+        model, _ = load_checkpoint(result.checkpoint, "cpu")
+        if task == "regressor" and "cov" not in _probe(model):
+            fixed = _calibrate(model, [Path(x) for x in data])
+    return {"checkpoint": str(Path(result.checkpoint).relative_to(d)), "seconds": seconds,
+            "fixed_cov": None if fixed is None else fixed.tolist(),
+            "history": _jsonable(getattr(result, "history", [])), "threads": threads}
+
+
+def _training_cost(cfg) -> float:
+    """Relative cost of a training: FLOPs per window times windows drawn (for ordering only)."""
+    from ..models import registry
+    from ..models.flops import flops_per_window
+
+    model = registry.build(cfg.model, cfg.preset, **cfg.overrides)
+    return float(flops_per_window(model)) * cfg.epochs * max(1, cfg.max_windows_per_epoch)
+
+
+@torch.no_grad()
+def _probe(model) -> dict:
+    model.eval()
+    return model(torch.zeros(2, 6, 200))
+
+
+@torch.no_grad()
+def _calibrate(model, paths: list[Path]) -> np.ndarray:
+    """Fixed covariance for a model without an uncertainty head: residuals on validation."""
+    from ..data.dataset import WindowDataset
+    from ..data.windows import WindowSpec
+    from ..models.baselines.calibration import calibrate_fixed_covariance
+
+    preds, targets = [], []
+    split = "val" if any(DatasetStore(p).names(split="val") for p in paths) else "train"
+    for path in paths:
+        ds = WindowDataset(path, split=split, spec=WindowSpec(stride=50))
+        if len(ds) == 0:
+            continue
+        loader = torch.utils.data.DataLoader(ds, batch_size=256)
+        for batch in loader:
+            preds.append(model(batch["x"])["disp"].numpy())
+            targets.append(batch["y"].numpy())
+    if not preds:
+        raise BenchmarkError("no validation windows to calibrate a fixed covariance on")
+    return np.asarray(calibrate_fixed_covariance(np.concatenate(preds), np.concatenate(targets)), dtype=float)
 
 
 class Harness:
@@ -100,6 +190,10 @@ class Harness:
         self.ekf_config = from_dict(EkfConfig, dict(suite.ekf), f"suite {suite.name}: [ekf]")
         self.data: list[DataRef] = []
         self.models: dict[str, TrainedModel] = {}
+        self.stage_threads = max(1, torch.get_num_threads() // suite.workers)
+        """Intra-op threads of every training and every scoring (the run's, shared among the
+        suite's workers); part of those stages' cache keys, since the thread count changes
+        the order of floating-point sums."""
 
     # ---------------------------------------------------------------- data
     def prepare_data(self) -> None:
@@ -113,7 +207,7 @@ class Harness:
                 self.log(f"[data] generating {ds.name}: {ds.sequences} x {ds.duration:.0f} s {ds.platform} ({ds.imu} IMU)")
                 cfg = GenerateConfig(platform=ds.platform, sequences=ds.sequences, duration=ds.duration, imu=ds.imu,
                                      seed=ds.seed, out=str(d), workers=max(1, min(2, os.cpu_count() or 1)),
-                                     options=dict(ds.options))
+                                     options=dict(ds.options), splits=tuple(ds.splits))
                 generate(cfg, progress=self.progress)
                 self.cache.finish("data", key, {"dataset": dataclasses.asdict(ds)})
             self.data.append(DataRef(ds.name, d, key, platform_of(ds.platform), "sim"))
@@ -161,82 +255,97 @@ class Harness:
         return out
 
     # ---------------------------------------------------------------- training
-    def train(self, label: str, spec: ModelSpec, refs: list[DataRef], task: str = "regressor",
-              platforms: list[str] | None = None) -> TrainedModel:
-        from ..train.checkpoint import load_checkpoint
+    def plan(self, job: "TrainJob") -> tuple:
+        """The trainer config of ``job``, its cache key and its stage folder."""
         from ..train.config import TrainConfig
-        from ..train.trainer import train
 
-        if not refs:
-            raise BenchmarkError(f"suite {self.suite.name}: no training data for {label}")
+        if not job.refs:
+            raise BenchmarkError(f"suite {self.suite.name}: no training data for {job.label}")
         budget = self.suite.training
-        has_val = any(DatasetStore(r.path).names(split="val") for r in refs)
-        if not has_val:
-            self.notes.append(f"{label}: no validation sequences; trained without validation (fixed epochs)")
+        has_val = any(DatasetStore(r.path).names(split="val") for r in job.refs)
         cfg = TrainConfig(
             val_split="val" if has_val else "",
-            model=spec.model,
-            preset=spec.preset,
-            overrides=dict(spec.overrides),
-            task=task,
-            data=tuple(str(r.path) for r in refs),
-            platforms=tuple(platforms or ()),
-            loss="auto" if task == "classifier" else spec.loss,
+            model=job.spec.model,
+            preset=job.spec.preset,
+            overrides=dict(job.spec.overrides),
+            task=job.task,
+            data=tuple(str(r.path) for r in job.refs),
+            platforms=tuple(job.platforms or ()),
+            loss="auto" if job.task == "classifier" else job.spec.loss,
             seed=self.suite.seed,
-            **budget.train_kwargs(task),
+            **budget.train_kwargs(job.task),
         )
-        key = content_key("train", to_dict(cfg) | {"data": [r.key for r in refs]}, source_fingerprint(*STAGE_SOURCES["train"]))
-        d = self.cache.dir("train", key)
+        key = content_key("train", to_dict(cfg) | {"data": [r.key for r in job.refs], "threads": self.stage_threads},
+                          source_fingerprint(*STAGE_SOURCES["train"]))
+        return cfg, key, self.cache.dir("train", key)
+
+    def train_all(self, jobs: list["TrainJob"], workers: int = 1) -> dict[str, TrainedModel]:
+        """Train every job (cached ones are loaded), ``workers`` at a time in separate processes.
+
+        Jobs are independent and every training pins :attr:`stage_threads` whether it runs in a
+        worker or here, so the worker count changes only the wall time, not the weights.
+        ``workers`` = 1 trains in this process."""
+        pending = {}
+        for job in jobs:
+            cfg, key, d = self.plan(job)
+            if self.cache.done("train", key) is None and key not in pending:
+                pending[key] = (job, cfg, d)
+        if workers > 1 and len(pending) > 1:
+            self._train_in_workers(list(pending.values()), workers)
+        return {job.label: self.train(job.label, job.spec, job.refs, job.task, job.platforms,
+                                      quiet=job.label in {j.label for j, _, _ in pending.values()})
+                for job in jobs}
+
+    def _train_in_workers(self, pending: list, workers: int) -> None:
+        import multiprocessing
+        from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+
+        per_worker = self.stage_threads
+        ctx = multiprocessing.get_context("spawn")  # a forked torch/OpenMP runtime can hang
+        with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx) as pool:
+            futures = {}
+            for job, cfg, d in sorted(pending, key=lambda p: -_training_cost(p[1])):  # longest first: packs best
+                self.log(f"[train] {job.label}: {job.spec.model}/{job.spec.preset} on "
+                         f"{', '.join(r.name for r in job.refs)} (worker, {per_worker} thread(s))")
+                futures[pool.submit(train_stage, cfg, d, [str(r.path) for r in job.refs], job.task, per_worker)] = (job, d)
+            done, _ = wait(futures, return_when=FIRST_EXCEPTION)
+            for fut in futures:
+                job, d = futures[fut]
+                if fut not in done:
+                    fut.cancel()
+                    continue
+                try:
+                    meta = fut.result()
+                except XIONetSimError:
+                    raise
+                except Exception as exc:
+                    raise BenchmarkError(f"suite {self.suite.name}: training {job.label} failed in a worker: "
+                                         f"{type(exc).__name__}: {exc}") from exc
+                _, key, _ = self.plan(job)
+                self.cache.finish("train", key, {"label": job.label, **meta})
+                self.log(f"[train] {job.label}: done in {meta['seconds']:.0f} s")
+
+    def train(self, label: str, spec: ModelSpec, refs: list[DataRef], task: str = "regressor",
+              platforms: list[str] | None = None, quiet: bool = False) -> TrainedModel:
+        from ..train.checkpoint import load_checkpoint
+
+        cfg, key, d = self.plan(TrainJob(label, spec, refs, task, platforms))
+        if not cfg.val_split:
+            self.notes.append(f"{label}: no validation sequences; trained without validation (fixed epochs)")
         done = self.cache.done("train", key)
         if done is None:
             self.log(f"[train] {label}: {spec.model}/{spec.preset} on {', '.join(r.name for r in refs)}")
-            t0 = time.perf_counter()
-            result = train(cfg, d, resume=(d / "last.pt").is_file(), progress=self.progress)
-            seconds = time.perf_counter() - t0
-            fixed = None
-            model, _ = load_checkpoint(result.checkpoint, "cpu")
-            if task == "regressor" and "cov" not in self._probe(model):
-                fixed = self._calibrate(model, refs)
-            done = self.cache.finish("train", key, {
-                "label": label, "checkpoint": str(Path(result.checkpoint).relative_to(d)), "seconds": seconds,
-                "fixed_cov": None if fixed is None else fixed.tolist(),
-                "history": _jsonable(getattr(result, "history", [])),
-            })
-        else:
+            meta = train_stage(cfg, d, [str(r.path) for r in refs], task, self.stage_threads, progress=self.progress)
+            done = self.cache.finish("train", key, {"label": label, **meta})
+        elif not quiet:
             self.log(f"[train] {label}: cached")
         model, _ = load_checkpoint(d / done["checkpoint"], "cpu")
         model.eval()
         fixed = None if done["fixed_cov"] is None else np.asarray(done["fixed_cov"])
-        tm = TrainedModel(label, key, d / done["checkpoint"], model, fixed, done["seconds"], done.get("history", []))
+        tm = TrainedModel(label, key, d / done["checkpoint"], model, fixed, done["seconds"], done.get("history", []),
+                          done.get("threads"))
         self.models[label] = tm
         return tm
-
-    @staticmethod
-    @torch.no_grad()
-    def _probe(model) -> dict:
-        model.eval()
-        return model(torch.zeros(2, 6, 200))
-
-    @torch.no_grad()
-    def _calibrate(self, model, refs: list[DataRef]) -> np.ndarray:
-        """Fixed covariance for a model without an uncertainty head: residuals on validation."""
-        from ..data.dataset import WindowDataset
-        from ..data.windows import WindowSpec
-        from ..models.baselines.calibration import calibrate_fixed_covariance
-
-        preds, targets = [], []
-        split = "val" if any(DatasetStore(r.path).names(split="val") for r in refs) else "train"
-        for ref in refs:
-            ds = WindowDataset(ref.path, split=split, spec=WindowSpec(stride=50))
-            if len(ds) == 0:
-                continue
-            loader = torch.utils.data.DataLoader(ds, batch_size=256)
-            for batch in loader:
-                preds.append(model(batch["x"])["disp"].numpy())
-                targets.append(batch["y"].numpy())
-        if not preds:
-            raise BenchmarkError("no validation windows to calibrate a fixed covariance on")
-        return np.asarray(calibrate_fixed_covariance(np.concatenate(preds), np.concatenate(targets)), dtype=float)
 
     # ---------------------------------------------------------------- evaluation
     def test_sequences(self) -> list[tuple[DataRef, str]]:
@@ -249,10 +358,52 @@ class Harness:
             out.extend((ref, n) for n in (names[:cap] if cap else names))
         return out
 
+    def eval_key(self, method: str, key_parts: list, ref: DataRef, name: str) -> str:
+        return content_key("eval", method, key_parts, ref.key, name, to_dict(self.ekf_config), self.suite.rte_window_s,
+                           self.stage_threads, source_fingerprint(*STAGE_SOURCES["eval"]))
+
+    def evaluate_all(self, tasks: list["EvalTask"], workers: int = 1):
+        """``(task, outcome)`` for every task in order, ``outcome`` as :meth:`outcome` gives it;
+        tasks not in the cache are scored ``workers`` at a time in forked processes (each pinned
+        to :attr:`stage_threads`, as the scoring in this process is)."""
+        pending = [k for k, t in enumerate(tasks)
+                   if self.cache.done("eval", self.eval_key(t.method, t.key_parts, t.ref, t.name)) is None]
+        if workers <= 1 or len(pending) <= 1:
+            for task in tasks:
+                yield task, self.outcome(task)
+            return
+        import multiprocessing
+
+        global _FORKED
+        _FORKED = (self, tasks)
+        try:
+            # fork, not spawn: the runners are closures over the trained models; the children
+            # only read them and write their own cache folders
+            with multiprocessing.get_context("fork").Pool(min(workers, len(pending))) as pool:
+                scored = pool.imap(_outcome_forked, pending)  # in the order of ``pending``
+                waiting = set(pending)
+                for k, task in enumerate(tasks):
+                    yield task, next(scored) if k in waiting else self.outcome(task)
+        finally:
+            _FORKED = None
+
+    def outcome(self, task: "EvalTask") -> tuple[str, object]:
+        """``("row", row)`` or ``("note", why)``: one task scored (cached), a per-sequence failure
+        turned into a note; a diagnostic rung (group ``ladder``) that cannot run on one sequence
+        must not cost the suite."""
+        try:
+            with pinned_runtime(self.stage_threads):
+                return "row", self.evaluate(task.method, task.key_parts, task.ref, task.name, task.runner)
+        except XIONetSimError as exc:
+            return "note", f"{task.method} on {task.ref.name}/{task.name}: {exc}"
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            if task.group != "ladder":
+                raise
+            return "note", f"{task.method} on {task.ref.name}/{task.name}: not scored ({type(exc).__name__}: {exc})"
+
     def evaluate(self, method: str, key_parts: list, ref: DataRef, name: str, runner) -> dict:
         """Score one method on one sequence (cached); ``runner(seq) -> (TrajectoryResult, extra)``."""
-        key = content_key("eval", method, key_parts, ref.key, name, to_dict(self.ekf_config), self.suite.rte_window_s,
-                          source_fingerprint(*STAGE_SOURCES["eval"]))
+        key = self.eval_key(method, key_parts, ref, name)
         done = self.cache.done("eval", key)
         if done is not None:
             return done
@@ -462,31 +613,42 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     if not platforms:
         raise BenchmarkError(f"suite {suite.name}: needs at least one simulated dataset to train on")
     t0 = time.perf_counter()
-    classifier = h.train("classifier", ModelSpec("classifier", suite.classifier_preset, loss="cross_entropy"),
-                         h.stores(), task="classifier", platforms=platforms) if len(platforms) > 1 else None
-    experts = {p: h.train(f"expert/{p}", suite.expert, h.stores(p)) for p in platforms}
-    baselines = {b.title: h.train(b.title, b, h.stores()) for b in suite.baselines}
-
-    variants: dict[str, dict[str, TrainedModel]] = {}
+    jobs: list[TrainJob] = []
+    if len(platforms) > 1:
+        jobs.append(TrainJob("classifier", ModelSpec("classifier", suite.classifier_preset, loss="cross_entropy"),
+                             h.stores(), task="classifier", platforms=platforms))
+    jobs += [TrainJob(f"expert/{p}", suite.expert, h.stores(p)) for p in platforms]
+    jobs += [TrainJob(b.title, b, h.stores()) for b in suite.baselines]
     ablation_specs = {
         "no_dual": ("w/o dual-stage", {"dual_stage": False}, None),
         "no_hier": ("w/o hierarchy", {"hierarchical": False}, None),
         "mse": ("w/o uncertainty loss", {}, "mse"),
     }
+    variant_prefixes: dict[str, str] = {}  # variant title -> label prefix of its experts
     for ab in exp.ablations:
         if ab in ablation_specs:
             title, overrides, loss = ablation_specs[ab]
             spec = dataclasses.replace(suite.expert, overrides={**suite.expert.overrides, **overrides},
                                        loss=loss or suite.expert.loss)
-            variants[title] = {p: h.train(f"{ab}/{p}", spec, h.stores(p)) for p in platforms}
+            variant_prefixes[title] = ab
+            jobs += [TrainJob(f"{ab}/{p}", spec, h.stores(p)) for p in platforms]
     if exp.loss_coverage:
         spec = dataclasses.replace(suite.expert, loss="tlio_nll")
-        variants["TLIO loss"] = {p: h.train(f"tlio_loss/{p}", spec, h.stores(p)) for p in platforms}
-    joint = h.train("joint", suite.expert, h.stores()) if exp.joint_model else None
-    sim_real = None
-    if exp.sim_to_real and h.stores(roles=("real-train",)):
-        sim_real = {p: h.train(f"sim+real/{p}", suite.expert, h.stores(p, roles=("sim", "real-train")))
-                    for p in platforms}
+        variant_prefixes["TLIO loss"] = "tlio_loss"
+        jobs += [TrainJob(f"tlio_loss/{p}", spec, h.stores(p)) for p in platforms]
+    if exp.joint_model:
+        jobs.append(TrainJob("joint", suite.expert, h.stores()))
+    with_real = exp.sim_to_real and bool(h.stores(roles=("real-train",)))
+    if with_real:
+        jobs += [TrainJob(f"sim+real/{p}", suite.expert, h.stores(p, roles=("sim", "real-train"))) for p in platforms]
+
+    trained = h.train_all(jobs, workers=suite.workers)
+    classifier = trained.get("classifier")
+    experts = {p: trained[f"expert/{p}"] for p in platforms}
+    baselines = {b.title: trained[b.title] for b in suite.baselines}
+    variants = {title: {p: trained[f"{prefix}/{p}"] for p in platforms} for title, prefix in variant_prefixes.items()}
+    joint = trained.get("joint")
+    sim_real = {p: trained[f"sim+real/{p}"] for p in platforms} if with_real else None
     h.timings["train_s"] = time.perf_counter() - t0
 
     # ---- evaluation
@@ -588,12 +750,9 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         methods.append(("pedestrian expert", [experts["pedestrian"].key], single_runner(experts["pedestrian"]),
                         "cross_platform"))
 
-    tests = h.test_sequences()
-    total = len(methods) * len(tests)
-    n = 0
+    tasks: list[EvalTask] = []
     for title, key_parts, runner, group in methods:
-        for ref, name in tests:
-            n += 1
+        for ref, name in h.test_sequences():
             if group == "cross_platform" and ref.platform != "quadruped":
                 continue
             if group == "sim_to_real" and ref.role != "real-test":
@@ -603,22 +762,18 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                 if ref.role != "sim":
                     continue  # only a simulated sequence can be run again without its sensor's errors
                 run = runner(ref)
-            try:
-                row = h.evaluate(title, key_parts, ref, name, run)
-            except XIONetSimError as exc:
-                h.notes.append(f"{title} on {ref.name}/{name}: {exc}")
-                continue
-            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-                if group != "ladder":
-                    raise
-                # a diagnostic rung that cannot run on one sequence must not cost the suite
-                h.notes.append(f"{title} on {ref.name}/{name}: not scored ({type(exc).__name__}: {exc})")
-                continue
-            rows.append({**row, "group": group})
-            if group == "main" and title == "X-IONet" and row.get("windows"):
-                decisions.append({k: row[k] for k in ("dataset", "sequence", "platform", "windows", "correct",
-                                                      "mean_confidence")})
-            log(f"[eval {n}/{total}] {title:>22s} {ref.name}/{name}: ATE {row['ate']:.2f} m, RTE {row['rte']:.2f} m")
+            tasks.append(EvalTask(title, key_parts, ref, name, run, group))
+    for n, (task, (kind, value)) in enumerate(h.evaluate_all(tasks, workers=suite.workers), start=1):
+        if kind == "note":
+            h.notes.append(value)
+            continue
+        row = value
+        rows.append({**row, "group": task.group})
+        if task.group == "main" and task.method == "X-IONet" and row.get("windows"):
+            decisions.append({k: row[k] for k in ("dataset", "sequence", "platform", "windows", "correct",
+                                                  "mean_confidence")})
+        log(f"[eval {n}/{len(tasks)}] {task.method:>22s} {task.ref.name}/{task.name}: "
+            f"ATE {row['ate']:.2f} m, RTE {row['rte']:.2f} m")
 
     # coverage of the experts' own covariances is cheap and always reported; TLIO-loss experts
     # join the table when the suite trains them
@@ -638,7 +793,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         "timings": h.timings,
         "notes": h.notes,
         "platforms": platforms,
-        "models": {label: {"seconds": m.seconds, "checkpoint": str(m.checkpoint.relative_to(h.out)),
+        "models": {label: {"seconds": m.seconds, "threads": m.threads, "checkpoint": str(m.checkpoint.relative_to(h.out)),
                            "fixed_covariance": m.fixed_cov is not None, "history": m.history,
                            "parameters": count_parameters(m.model), "flops_per_window": flops_per_window(m.model)}
                    for label, m in h.models.items()},

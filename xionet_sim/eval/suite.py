@@ -32,11 +32,15 @@ class SimDataset:
     Attributes:
         name: label in tables.
         platform: simulator name: ``pedestrian``, ``go2``, ``anymal``.
-        sequences: number of sequences (split 70/15/15 by the generator).
+        sequences: number of sequences.
         duration: seconds per sequence.
         imu: IMU preset (``phone``, ``mems``, ``tactical``, ``ideal``).
         seed: generator seed.
         options: simulator options (scenario family, terrain, ...).
+        splits: train/val/test fractions (the generator's, default 70/15/15). ``[0, 0, 1]`` makes
+            a test-only set and ``[0.85, 0.15, 0]`` a training set: many short training
+            sequences (many simulated people or robots) beside a few long test ones buy more
+            variety for the same simulation time than one set of long sequences.
     """
 
     name: str
@@ -46,6 +50,7 @@ class SimDataset:
     imu: str = "mems"
     seed: int = 0
     options: dict = field(default_factory=dict)
+    splits: list[float] = field(default_factory=lambda: [0.7, 0.15, 0.15])
 
 
 @dataclass
@@ -190,6 +195,12 @@ class Suite:
         threads: torch intra-op threads for the whole run (0: the CLI's ``--threads``, else
             ``benchmark.DEFAULT_THREADS`` = 2). Pinned because the thread count changes the
             order of floating-point sums and so the trained weights.
+        workers: processes that train models, and then score sequences, side by side, each
+            pinned to ``threads // workers`` intra-op threads (at least 1). Trainings and
+            sequences are independent, so on a CPU two single-thread jobs finish far sooner
+            than the same jobs in turn on two threads (these small networks use a second
+            thread poorly). The numbers are those of a ``threads // workers``-thread run
+            whatever the worker count: that thread count is part of every stage's cache key.
     """
 
     name: str
@@ -205,6 +216,7 @@ class Suite:
     experiments: Experiments = field(default_factory=Experiments)
     rte_window_s: float = 60.0
     threads: int = 0
+    workers: int = 1
 
     def __post_init__(self):
         self.validate()
@@ -224,6 +236,8 @@ class Suite:
             raise BenchmarkError(f"{where}: table [expert] missing: name the expert model, e.g. [expert] model = \"xionet\"")
         if not (isinstance(self.threads, int) and self.threads >= 0):
             raise BenchmarkError(f"{where}: field 'threads' must be an integer >= 0, got {self.threads!r}")
+        if not (isinstance(self.workers, int) and self.workers >= 1):
+            raise BenchmarkError(f"{where}: field 'workers' must be an integer >= 1, got {self.workers!r}")
         if not (self.rte_window_s > 0):
             raise BenchmarkError(f"{where}: field 'rte_window_s' must be > 0, got {self.rte_window_s!r}")
         _check_model(where, "[expert]", self.expert)
@@ -246,6 +260,13 @@ class Suite:
             raise BenchmarkError(f"{where}: dataset name(s) {dup} used twice")
         for ds in self.sim:
             _check_sim(where, ds)
+        seeds = [(d.platform, d.seed) for d in self.sim]
+        clash = sorted({f"{p} seed {k}" for p, k in seeds if seeds.count((p, k)) > 1})
+        if clash:
+            # sequence i of a set is drawn from (seed, i) alone: two such sets share their first
+            # sequences, and a training set would leak into a test set
+            raise BenchmarkError(f"{where}: [[sim]] datasets share {', '.join(clash)}: they would hold the same "
+                                 "sequences; give each its own 'seed'")
         for rd in self.real:
             _check_real(where, rd)
         _check_training(where, self.training)
@@ -299,7 +320,7 @@ def _check_sim(where: str, ds: SimDataset) -> None:
     from ..sim.generate import GenerateConfig, check_config
 
     cfg = GenerateConfig(platform=ds.platform, sequences=ds.sequences, duration=ds.duration, imu=ds.imu, seed=ds.seed,
-                         options=dict(ds.options), out="<suite>")
+                         options=dict(ds.options), splits=tuple(ds.splits), out="<suite>")
     try:
         check_config(cfg)
     except XIONetSimError as exc:
