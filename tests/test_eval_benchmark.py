@@ -112,6 +112,8 @@ def test_workers_change_the_wall_time_not_the_numbers(tiny_run, tmp_path):
     key = lambda rows: sorted((r["method"], r["sequence"], repr(r["ate"]), repr(r["rte"]), repr(r["drift_pct"]))
                               for r in rows)
     (r2, res2), (r1, res1) = runs[2], runs[1]
+    assert "2 workers trained models and scored sequences side by side, 1 thread(s) each" in (r2 / "results.md").read_text()
+    assert "workers" not in (r1 / "results.md").read_text().split("## Main table")[0]
     assert key(res2["rows"]) == key(res1["rows"]) and len(res2["rows"]) == len(first["rows"])
     assert [r["method"] for r in res2["rows"]] == [r["method"] for r in res1["rows"]]  # same order too
     for label, m in res2["models"].items():

@@ -791,6 +791,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         "version": __version__,
         "machine": machine(),
         "timings": h.timings,
+        "stage_threads": h.stage_threads,
         "notes": h.notes,
         "platforms": platforms,
         "models": {label: {"seconds": m.seconds, "threads": m.threads, "checkpoint": str(m.checkpoint.relative_to(h.out)),

@@ -342,6 +342,15 @@ def _pinning_lines(m: dict) -> list[str]:
              f"{m.get('float32_matmul_precision')}")]
 
 
+def _workers_text(results: dict) -> str:
+    """How the run shared its threads: a suite's workers train and score side by side."""
+    workers = int(results.get("suite", {}).get("workers") or 1)
+    threads = results.get("stage_threads")
+    if workers <= 1 or not threads:
+        return ""
+    return f"; {workers} workers trained models and scored sequences side by side, {threads} thread(s) each"
+
+
 def render_markdown(results: dict) -> str:
     rows = results["rows"]
     suite = results["suite"]
@@ -351,7 +360,8 @@ def render_markdown(results: dict) -> str:
     lines += [
         f"- git revision `{results.get('git_revision')}`, xionet-sim {results.get('version')}, seed {results.get('seed')}",
         (f"- machine: {results['machine'].get('platform')}, {results['machine'].get('cpus')} CPUs, torch "
-         f"{results['machine'].get('torch')} ({results['machine'].get('torch_threads')} threads)"),
+         f"{results['machine'].get('torch')} ({results['machine'].get('torch_threads')} threads)"
+         + _workers_text(results)),
         *_pinning_lines(results["machine"]),
         "- time: " + ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in t.items()),
         "",
