@@ -86,11 +86,11 @@ def test_changed_stage_is_redone(tiny_run, tmp_path):
     assert any(m.startswith("[eval") for m in logs)
 
 
-def test_workers_change_the_wall_time_not_the_numbers(tiny_run, tmp_path):
+def test_workers_change_the_wall_time_not_the_numbers(tmp_path):
     """A suite's ``workers`` = 2 trains its models, then scores its sequences, two at a time in
     separate processes, each pinned to threads // workers: the checkpoints and every score equal
-    those of one worker on that many threads, bit for bit. The thread count is in the cache keys:
-    the tiny run (2 threads, 1 worker) is not reused."""
+    those of one worker on that many threads, bit for bit. The data are a test-only set beside
+    a training-only set (``splits``), as the quick suite has them."""
     import shutil
 
     import torch
@@ -98,24 +98,28 @@ def test_workers_change_the_wall_time_not_the_numbers(tiny_run, tmp_path):
     from xionet_sim.eval.benchmark import run_suite
     from xionet_sim.train.checkpoint import read_checkpoint
 
-    out, first, _ = tiny_run
+    sim = [SimDataset("sim-ped", "pedestrian", sequences=2, duration=15.0, imu="phone", seed=5, splits=[0.0, 0.0, 1.0]),
+           SimDataset("sim-ped-train", "pedestrian", sequences=4, duration=15.0, imu="phone", seed=6,
+                      splits=[0.5, 0.5, 0.0])]
     runs = {}
     for workers, threads in ((2, 2), (1, 1)):
         run = tmp_path / f"w{workers}"
-        shutil.copytree(out / "cache" / "data", run / "cache" / "data")  # the same stores, not made again
+        if workers == 1:  # the same stores, not made again
+            shutil.copytree(tmp_path / "w2" / "cache" / "data", run / "cache" / "data")
         logs = []
-        res = run_suite(tiny_suite(workers=workers), run, log=logs.append, progress=False, threads=threads)
+        res = run_suite(tiny_suite(workers=workers, sim=sim), run, log=logs.append, progress=False, threads=threads)
         assert sum("(worker, 1 thread(s))" in m for m in logs) == (2 if workers == 2 else 0)
-        assert not any("cached" in m for m in logs if m.startswith("[train]"))
         assert all(m["threads"] == 1 for m in res["models"].values())
+        assert {r["dataset"] for r in res["rows"]} == {"sim-ped"}  # the training-only set has nothing to score
         runs[workers] = (run, res)
     key = lambda rows: sorted((r["method"], r["sequence"], repr(r["ate"]), repr(r["rte"]), repr(r["drift_pct"]))
                               for r in rows)
     (r2, res2), (r1, res1) = runs[2], runs[1]
     assert "2 workers trained models and scored sequences side by side, 1 thread(s) each" in (r2 / "results.md").read_text()
     assert "workers" not in (r1 / "results.md").read_text().split("## Main table")[0]
-    assert key(res2["rows"]) == key(res1["rows"]) and len(res2["rows"]) == len(first["rows"])
+    assert key(res2["rows"]) == key(res1["rows"]) and len(res2["rows"]) > 2
     assert [r["method"] for r in res2["rows"]] == [r["method"] for r in res1["rows"]]  # same order too
+    assert res2["coverage"] == res1["coverage"] and res2["coverage"]
     for label, m in res2["models"].items():
         a = read_checkpoint(r2 / m["checkpoint"])["state_dict"]
         b = read_checkpoint(r1 / res1["models"][label]["checkpoint"])["state_dict"]

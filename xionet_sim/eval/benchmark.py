@@ -164,9 +164,9 @@ def _calibrate(model, paths: list[Path]) -> np.ndarray:
     preds, targets = [], []
     split = "val" if any(DatasetStore(p).names(split="val") for p in paths) else "train"
     for path in paths:
+        if not DatasetStore(path).names(split=split):
+            continue  # e.g. a test-only set beside the training set
         ds = WindowDataset(path, split=split, spec=WindowSpec(stride=50))
-        if len(ds) == 0:
-            continue
         loader = torch.utils.data.DataLoader(ds, batch_size=256)
         for batch in loader:
             preds.append(model(batch["x"])["disp"].numpy())
@@ -298,7 +298,7 @@ class Harness:
 
     def _train_in_workers(self, pending: list, workers: int) -> None:
         import multiprocessing
-        from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
         per_worker = self.stage_threads
         ctx = multiprocessing.get_context("spawn")  # a forked torch/OpenMP runtime can hang
@@ -308,22 +308,23 @@ class Harness:
                 self.log(f"[train] {job.label}: {job.spec.model}/{job.spec.preset} on "
                          f"{', '.join(r.name for r in job.refs)} (worker, {per_worker} thread(s))")
                 futures[pool.submit(train_stage, cfg, d, [str(r.path) for r in job.refs], job.task, per_worker)] = (job, d)
-            done, _ = wait(futures, return_when=FIRST_EXCEPTION)
-            for fut in futures:
-                job, d = futures[fut]
-                if fut not in done:
+            try:
+                for fut in as_completed(futures):  # each recorded as it finishes
+                    job, d = futures[fut]
+                    try:
+                        meta = fut.result()
+                    except XIONetSimError:
+                        raise
+                    except Exception as exc:
+                        raise BenchmarkError(f"suite {self.suite.name}: training {job.label} failed in a worker: "
+                                             f"{type(exc).__name__}: {exc}") from exc
+                    _, key, _ = self.plan(job)
+                    self.cache.finish("train", key, {"label": job.label, **meta})
+                    self.log(f"[train] {job.label}: done in {meta['seconds']:.0f} s")
+            except BaseException:
+                for fut in futures:  # a failure (or Ctrl-C) stops what has not started
                     fut.cancel()
-                    continue
-                try:
-                    meta = fut.result()
-                except XIONetSimError:
-                    raise
-                except Exception as exc:
-                    raise BenchmarkError(f"suite {self.suite.name}: training {job.label} failed in a worker: "
-                                         f"{type(exc).__name__}: {exc}") from exc
-                _, key, _ = self.plan(job)
-                self.cache.finish("train", key, {"label": job.label, **meta})
-                self.log(f"[train] {job.label}: done in {meta['seconds']:.0f} s")
+                raise
 
     def train(self, label: str, spec: ModelSpec, refs: list[DataRef], task: str = "regressor",
               platforms: list[str] | None = None, quiet: bool = False) -> TrainedModel:
@@ -780,7 +781,8 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     coverage_sets = {"Huber-Gaussian": experts}
     if "TLIO loss" in variants:
         coverage_sets["TLIO loss"] = variants["TLIO loss"]
-    coverage_rows = window_coverage(h, coverage_sets, platforms)
+    with pinned_runtime(h.stage_threads):  # like every other scoring: the numbers follow the stage threads
+        coverage_rows = window_coverage(h, coverage_sets, platforms)
     h.timings["eval_s"] = time.perf_counter() - t0
     h.timings["total_s"] = time.perf_counter() - t_start
 
@@ -839,9 +841,9 @@ def window_coverage(h: Harness, expert_sets: dict[str, dict[str, TrainedModel]],
             tm = experts[p]
             errs, covs = [], []
             for ref in h.stores(p):
+                if not DatasetStore(ref.path).names(split="test"):
+                    continue  # a training-only set
                 ds = WindowDataset(ref.path, split="test", spec=WindowSpec(stride=100))
-                if len(ds) == 0:
-                    continue
                 for batch in torch.utils.data.DataLoader(ds, batch_size=256):
                     out = tm.model(batch["x"])
                     if "cov" not in out:

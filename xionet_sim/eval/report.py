@@ -342,6 +342,25 @@ def _pinning_lines(m: dict) -> list[str]:
              f"{m.get('float32_matmul_precision')}")]
 
 
+ROUTING_TARGET = 0.99
+"""Share of a real recording's windows that must reach its own platform's expert (issue 15)."""
+
+
+def routing_per_sequence(decisions: list[dict]) -> list[str]:
+    """Routing accuracy of every scored sequence, worst first (on real recordings a realism gap
+    shows up as routing errors, one carrying mode at a time), and how many miss ROUTING_TARGET."""
+    scored = [r for r in decisions if r.get("correct") is not None and r.get("windows")]
+    if not scored:
+        return []
+    acc = lambda r: r["correct"] / r["windows"]
+    below = [r for r in scored if acc(r) < ROUTING_TARGET]
+    lines = [f"Per sequence, worst first: {len(below)} of {len(scored)} below {100 * ROUTING_TARGET:.0f} %.", "",
+             "| dataset | sequence | platform | windows | accuracy |", "|---|---|---|---:|---:|"]
+    for r in sorted(scored, key=lambda r: (acc(r), r["dataset"], r["sequence"])):
+        lines.append(f"| {r['dataset']} | {r['sequence']} | {r['platform']} | {r['windows']} | {100.0 * acc(r):.2f} % |")
+    return lines + [""]
+
+
 def _workers_text(results: dict) -> str:
     """How the run shared its threads: a suite's workers train and score side by side."""
     workers = int(results.get("suite", {}).get("workers") or 1)
@@ -455,7 +474,7 @@ def render_markdown(results: dict) -> str:
                   "| platform | windows | accuracy |", "|---|---:|---:|"]
         for p, (c, n) in sorted(per.items()):
             lines.append(f"| {p} | {n} | {100.0 * c / n:.2f} % |")
-        lines += [""]
+        lines += [""] + routing_per_sequence(results["classification"])
     if results.get("coverage"):
         lines += ["## Uncertainty: 3-sigma coverage of predicted displacement covariances (test windows)", "",
                   "| loss | platform | windows | coverage x / y / z | mean NEES (ideal 3) |", "|---|---|---:|---|---:|"]
@@ -464,11 +483,15 @@ def render_markdown(results: dict) -> str:
             lines.append(f"| {r['loss']} | {r['platform']} | {r['windows']} | {cov} | {r['mean_nees']:.2f} |")
         lines += [""]
     if results.get("models"):
-        header = "| model | seconds | epochs | best val loss | val displacement error (m) | val accuracy |"
-        lines += ["## Training", "", header, "|---|---:|---:|---:|---:|---:|"]
+        header = "| model | seconds | epochs | val loss | val displacement error (m) | val accuracy |"
+        lines += ["## Training (the epoch each checkpoint was chosen from)", "", header, "|---|---:|---:|---:|---:|---:|"]
         for label, m in results["models"].items():
             hist = [h for h in (m.get("history") or []) if isinstance(h, dict)]
-            best = min((h for h in hist if h.get("val_loss") is not None), key=lambda h: h["val_loss"], default=None)
+            # the epoch the checkpoint was chosen from: lowest validation displacement error for a
+            # regressor (what ATE rewards, the trainer's monitor), lowest validation loss otherwise
+            monitor = "val_disp_error_m" if any(h.get("val_disp_error_m") is not None for h in hist) else "val_loss"
+            best = min((h for h in hist if h.get(monitor) is not None and math.isfinite(h[monitor])),
+                       key=lambda h: h[monitor], default=None)
 
             def cell(key, fmt, best=best):
                 value = None if best is None else best.get(key)
