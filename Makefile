@@ -20,11 +20,11 @@ $(VENV)/.torch: $(BIN)/python
 	touch $@
 
 $(VENV)/.installed: $(VENV)/.torch pyproject.toml
-	$(BIN)/pip install --quiet -e ".[fast]"
+	$(BIN)/pip install --quiet -e ".[fast,onnx]"
 	touch $@
 
 $(VENV)/.installed-dev: $(VENV)/.torch pyproject.toml
-	$(BIN)/pip install --quiet -e ".[dev,fast,notebooks]"
+	$(BIN)/pip install --quiet -e ".[dev,fast,onnx,notebooks]"
 	touch $@ $(VENV)/.installed
 
 venv: $(BIN)/python

@@ -126,6 +126,32 @@ def test_workers_change_the_wall_time_not_the_numbers(tmp_path):
         assert all(torch.equal(a[k], b[k]) for k in a), label
 
 
+def test_onnx_inference_scores_like_torch(tiny_run, tmp_path):
+    """[experiments] inference = "onnx" runs the EKF's networks through onnxruntime: same trained
+    models (cached), every fused method scores within float tolerance of the torch run, and the
+    batched network-only rungs (torch either way) are unchanged."""
+    pytest.importorskip("onnxruntime", reason="the onnx extra is not installed")
+    pytest.importorskip("onnx", reason="the onnx extra is not installed")
+    import shutil
+
+    from xionet_sim.eval.benchmark import run_suite
+
+    out, first, _ = tiny_run
+    run = tmp_path / "onnx"
+    shutil.copytree(out / "cache", run / "cache")
+    logs = []
+    res = run_suite(tiny_suite(experiments=Experiments(ablations=["no_ekf"], max_test_sequences=1, inference="onnx")),
+                    run, log=logs.append, progress=False)
+    assert not any(m.startswith("[train]") and "cached" not in m for m in logs)
+    torch_rows = {(r["method"], r["sequence"]): r for r in first["rows"]}
+    for r in res["rows"]:
+        ref = torch_rows[(r["method"], r["sequence"])]
+        assert r["ate"] == pytest.approx(ref["ate"], rel=1e-4, abs=1e-5), r["method"]
+        assert r.get("ekf", {}).get("accepted") == ref.get("ekf", {}).get("accepted"), r["method"]
+    with pytest.raises(Exception, match="inference"):
+        tiny_suite(experiments=Experiments(inference="tensorrt"))
+
+
 def test_odometry_env_matches_harness(tiny_run):
     """Scoring a model through Odometry-v0 gives the harness's network-only numbers."""
     import xionet_sim.envs  # noqa: F401

@@ -59,7 +59,7 @@ STAGE_SOURCES = {
     "sim": ("sim", "assets", "data", "frames.py"),
     "real": ("data", "frames.py"),
     "train": ("models", "train", "data"),
-    "eval": ("filter", "eval/pipeline.py", "eval/metrics.py", "models", "data/windows.py"),
+    "eval": ("filter", "eval/pipeline.py", "eval/metrics.py", "eval/online.py", "models", "data/windows.py"),
 }
 """The package sources each kind of stage depends on: their hash is part of its cache key."""
 
@@ -117,6 +117,38 @@ _FORKED: tuple | None = None
 def _outcome_forked(k: int) -> tuple:
     h, tasks = _FORKED
     return h.outcome(tasks[k])
+
+
+class SourceFactory:
+    """A fresh EKF measurement source per sequence over one set of networks (a classifier
+    routing to experts, or one model), evaluated one window per update with ``inference``:
+
+    * ``torch``: :class:`.pipeline.RoutedSource` / :class:`.pipeline.ModelSource`;
+    * ``onnx``: the online odometer's onnxruntime models (``eval.online.OnnxModels``, batch-1
+      graphs exported in memory), the same routing and covariances within float tolerance
+      (tests/test_online.py) at a fraction of torch's per-call cost for these small networks.
+      The sessions are made once per process (scoring workers are forked), on first use.
+    """
+
+    def __init__(self, inference: str, platforms: list[str], experts: dict, classifier=None, fixed_covs=None,
+                 threads: int = 1):
+        self.inference, self.platforms, self.experts = inference, list(platforms), experts
+        self.classifier, self.fixed_covs, self.threads = classifier, dict(fixed_covs or {}), threads
+        self._onnx: dict[int, object] = {}  # pid -> OnnxModels
+
+    def __call__(self):
+        if self.inference == "onnx":
+            from .online import OnnxModels, RoutedModels, RunModels
+
+            models = self._onnx.get(os.getpid())
+            if models is None:
+                run = RunModels(self.platforms, self.experts, self.classifier, self.fixed_covs, "benchmark")
+                models = self._onnx[os.getpid()] = OnnxModels.from_run(run, threads=self.threads)
+            return RoutedModels(models, self.platforms, self.fixed_covs)
+        if self.classifier is None:
+            (only,) = self.platforms
+            return ModelSource(self.experts[only], self.fixed_covs.get(only))
+        return RoutedSource(self.classifier, self.experts, self.platforms, self.fixed_covs)
 
 
 def train_stage(cfg, d: Path, data: list[str], task: str, threads: int, progress: bool = False) -> dict:
@@ -361,7 +393,8 @@ class Harness:
 
     def eval_key(self, method: str, key_parts: list, ref: DataRef, name: str) -> str:
         return content_key("eval", method, key_parts, ref.key, name, to_dict(self.ekf_config), self.suite.rte_window_s,
-                           self.stage_threads, source_fingerprint(*STAGE_SOURCES["eval"]))
+                           self.stage_threads, self.suite.experiments.inference,
+                           source_fingerprint(*STAGE_SOURCES["eval"]))
 
     def evaluate_all(self, tasks: list["EvalTask"], workers: int = 1):
         """``(task, outcome)`` for every task in order, ``outcome`` as :meth:`outcome` gives it;
@@ -658,28 +691,34 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     decisions: list[dict] = []
     plat_index = {p: k for k, p in enumerate(platforms)}
 
+    inference = exp.inference
+
     def routed_runner(ex: dict[str, TrainedModel]):
+        if classifier is None:
+            (only,) = ex.values()
+            return single_runner(only)
+        sources = SourceFactory(inference, platforms, {p: m.model for p, m in ex.items()}, classifier.model,
+                                {p: m.fixed_cov for p, m in ex.items() if m.fixed_cov is not None}, h.stage_threads)
+
         def run(seq):
-            if classifier is None:
-                (only,) = ex.values()
-                src = ModelSource(only.model, only.fixed_cov)
-            else:
-                src = RoutedSource(classifier.model, {p: m.model for p, m in ex.items()}, platforms,
-                                   {p: m.fixed_cov for p, m in ex.items() if m.fixed_cov is not None})
+            src = sources()
             traj, res = run_ekf(seq, src, h.ekf_for(seq))
             extra = _filter_extra(res)
-            if classifier is not None:
-                truth = plat_index.get(seq.platform)
-                picks = [k for _, k, _ in src.decisions]
-                extra["windows"] = len(picks)
-                extra["correct"] = int(sum(k == truth for k in picks)) if truth is not None else None
-                extra["mean_confidence"] = float(np.mean([c for _, _, c in src.decisions])) if picks else None
+            truth = plat_index.get(seq.platform)
+            picks = [k for _, k, _ in src.decisions]
+            extra["windows"] = len(picks)
+            extra["correct"] = int(sum(k == truth for k in picks)) if truth is not None else None
+            extra["mean_confidence"] = float(np.mean([c for _, _, c in src.decisions])) if picks else None
             return traj, extra
         return run
 
     def single_runner(tm: TrainedModel):
+        only = platforms[0]
+        sources = SourceFactory(inference, [only], {only: tm.model}, None,
+                                {} if tm.fixed_cov is None else {only: tm.fixed_cov}, h.stage_threads)
+
         def run(seq):
-            traj, res = run_ekf(seq, ModelSource(tm.model, tm.fixed_cov), h.ekf_for(seq))
+            traj, res = run_ekf(seq, sources(), h.ekf_for(seq))
             return traj, _filter_extra(res)
         return run
 

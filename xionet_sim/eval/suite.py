@@ -163,6 +163,10 @@ class Experiments:
             true displacements of the IMU and of the target, the network with the true
             attitude, the network with the pipeline's attitude) so that the report can say
             where the error comes from. On by default: a number without it says nothing.
+        inference: how the networks the EKF fuses run, one window per update: ``torch``, or
+            ``onnx`` (onnxruntime, the ``onnx`` extra; the same outputs within float tolerance,
+            several times faster per window for these small networks). Batched network-only
+            rungs always run in torch.
     """
 
     main_table: bool = True
@@ -174,6 +178,7 @@ class Experiments:
     cross_platform: bool = False
     sim_to_real: bool = False
     max_test_sequences: int = 0
+    inference: str = "torch"
 
 
 @dataclass
@@ -228,6 +233,15 @@ class Suite:
         bad = sorted(set(self.experiments.ablations) - known)
         if bad:
             raise BenchmarkError(f"{where}: [experiments] field 'ablations': unknown ablation(s) {bad}; known: {sorted(known)}")
+        if self.experiments.inference not in INFERENCE_BACKENDS:
+            raise BenchmarkError(f"{where}: [experiments] field 'inference' is {self.experiments.inference!r}, "
+                                 f"expected one of {', '.join(INFERENCE_BACKENDS)}")
+        if self.experiments.inference == "onnx":
+            import importlib.util
+
+            if not all(importlib.util.find_spec(m) for m in ("onnx", "onnxruntime")):
+                raise BenchmarkError(f"{where}: [experiments] inference = 'onnx' needs onnxruntime and onnx: "
+                                     "pip install 'xionet-sim[onnx]' (make demo installs them), or set inference = 'torch'")
         if self.experiments.max_test_sequences < 0:
             raise BenchmarkError(f"{where}: [experiments] field 'max_test_sequences' must be >= 0")
         if not self.sim:
@@ -272,6 +286,8 @@ class Suite:
         _check_training(where, self.training)
         _check_ekf(where, self.ekf)
 
+
+INFERENCE_BACKENDS = ("torch", "onnx")
 
 ABLATION_OVERRIDES: dict[str, dict] = {"no_dual": {"dual_stage": False}, "no_hier": {"hierarchical": False},
                                        "no_ekf": {}, "mse": {}}
