@@ -161,7 +161,9 @@ def train_stage(cfg, d: Path, data: list[str], task: str, threads: int, progress
     with pinned_runtime(threads):
         t0 = time.perf_counter()
         result = train(cfg, d, resume=(d / "last.pt").is_file(), progress=progress)
-        seconds = time.perf_counter() - t0
+        # a resumed training ran only its last epochs here: its epochs' own times are the cost
+        epochs_s = sum(float(h.get("time_s") or 0.0) for h in getattr(result, "history", []) if isinstance(h, dict))
+        seconds = max(time.perf_counter() - t0, epochs_s)
         fixed = None
         model, _ = load_checkpoint(result.checkpoint, "cpu")
         if task == "regressor" and "cov" not in _probe(model):
