@@ -130,10 +130,14 @@ def test_suite_training_exposes_augmentation_and_schedule(tmp_path):
     cfg = TrainConfig(**quick.train_kwargs())
     assert cfg.augment.gravity_tilt_deg == quick.gravity_tilt_deg and cfg.scheduler == quick.scheduler
     assert TrainConfig(**quick.train_kwargs("classifier")).augment == Augment()
+    assert cfg.tlio_detach_fraction == quick.tlio_detach_fraction == 0.5  # short budgets fit the mean longer
     bad = tmp_path / "bad.toml"
     base = 'name = "x"\n[[sim]]\nname = "a"\nplatform = "go2"\n[expert]\nmodel = "xionet"\n[training]\n'
     bad.write_text(base + "gravity_tilt_deg = -1.0\n")
     with pytest.raises(BenchmarkError, match="gravity_tilt_deg"):
+        load_suite(str(bad))
+    bad.write_text(base + "tlio_detach_fraction = 1.5\n")
+    with pytest.raises(BenchmarkError, match="tlio_detach_fraction"):
         load_suite(str(bad))
     bad.write_text(base + 'scheduler = "linear"\n')
     with pytest.raises(BenchmarkError, match="scheduler"):

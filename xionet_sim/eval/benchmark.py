@@ -307,7 +307,7 @@ class Harness:
             platforms=tuple(job.platforms or ()),
             loss="auto" if job.task == "classifier" else job.spec.loss,
             seed=self.suite.seed,
-            **budget.train_kwargs(job.task),
+            **budget.train_kwargs(job.task, job.spec.loss),
         )
         key = content_key("train", to_dict(cfg) | {"data": [r.key for r in job.refs], "threads": self.stage_threads},
                           source_fingerprint(*STAGE_SOURCES["train"]))

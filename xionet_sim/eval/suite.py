@@ -99,6 +99,9 @@ class Training:
             attitude, off by a few degrees, with the residual bias after the filter's estimate).
         scheduler, warmup_fraction: the LR schedule (``TrainConfig.scheduler``; ``warmup_cosine``
             suits short runs) and its warm-up share of all steps.
+        tlio_detach_fraction: share of the epochs in which the ``tlio_nll`` loss fits the mean
+            alone (TLIO: 10 of its 100 epochs). Short budgets need a larger share: with 0.1 the
+            variance absorbs the error before the mean has converged.
         device: ``auto`` (CUDA when available) or ``cpu``.
     """
 
@@ -116,10 +119,13 @@ class Training:
     gravity_tilt_deg: float = 0.0
     scheduler: str = "plateau"
     warmup_fraction: float = 0.05
+    tlio_detach_fraction: float = 0.1
     device: str = "auto"
 
-    def train_kwargs(self, task: str = "regressor") -> dict:
-        """The ``TrainConfig`` fields this budget sets (augmentations for regressors only)."""
+    def train_kwargs(self, task: str = "regressor", loss: str = "tlio_nll") -> dict:
+        """The ``TrainConfig`` fields this budget sets (augmentations for regressors only; the
+        detach share only for the loss it applies to, so that it stays out of other models'
+        cache keys)."""
         from ..data.dataset import Augment
 
         aug = Augment(random_yaw=self.random_yaw, gyro_bias_sigma=self.gyro_bias_sigma,
@@ -128,6 +134,7 @@ class Training:
                 "max_val_windows": self.max_val_windows, "batch_size": self.batch_size, "lr": self.lr,
                 "window_stride": self.stride, "patience": self.patience, "num_workers": self.num_workers,
                 "scheduler": self.scheduler, "warmup_fraction": self.warmup_fraction,
+                **({"tlio_detach_fraction": self.tlio_detach_fraction} if loss == "tlio_nll" else {}),
                 "augment": aug if task == "regressor" else Augment(),
                 "device": "cpu" if self.device == "cpu" else "auto"}
 
