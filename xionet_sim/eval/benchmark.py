@@ -289,7 +289,7 @@ class Harness:
         return out
 
     # ---------------------------------------------------------------- training
-    def plan(self, job: "TrainJob") -> tuple:
+    def plan(self, job: TrainJob) -> tuple:
         """The trainer config of ``job``, its cache key and its stage folder."""
         from ..train.config import TrainConfig
 
@@ -313,38 +313,37 @@ class Harness:
                           source_fingerprint(*STAGE_SOURCES["train"]))
         return cfg, key, self.cache.dir("train", key)
 
-    def train_all(self, jobs: list["TrainJob"], workers: int = 1) -> dict[str, TrainedModel]:
+    def train_all(self, jobs: list[TrainJob], workers: int = 1) -> dict[str, TrainedModel]:
         """Train every job (cached ones are loaded), ``workers`` at a time in separate processes.
 
         Jobs are independent and every training pins :attr:`stage_threads` whether it runs in a
         worker or here, so the worker count changes only the wall time, not the weights.
         ``workers`` = 1 trains in this process."""
-        pending = {}
-        for job in jobs:
-            cfg, key, d = self.plan(job)
-            if self.cache.done("train", key) is None and key not in pending:
+        plans = [(job, *self.plan(job)) for job in jobs]
+        pending: dict[str, tuple] = {}  # key -> (job, cfg, d): what this run trains
+        for job, cfg, key, d in plans:
+            if key not in pending and self.cache.done("train", key) is None:
                 pending[key] = (job, cfg, d)
         if workers > 1 and len(pending) > 1:
-            self._train_in_workers(list(pending.values()), workers)
-        return {job.label: self.train(job.label, job.spec, job.refs, job.task, job.platforms,
-                                      quiet=job.label in {j.label for j, _, _ in pending.values()})
-                for job in jobs}
+            self._train_in_workers(pending, workers)
+        return {job.label: self.train(job, cfg, key, d, quiet=key in pending) for job, cfg, key, d in plans}
 
-    def _train_in_workers(self, pending: list, workers: int) -> None:
+    def _train_in_workers(self, pending: dict[str, tuple], workers: int) -> None:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        per_worker = self.stage_threads
         ctx = multiprocessing.get_context("spawn")  # a forked torch/OpenMP runtime can hang
         with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx) as pool:
             futures = {}
-            for job, cfg, d in sorted(pending, key=lambda p: -_training_cost(p[1])):  # longest first: packs best
+            # longest first: packs best
+            for key, (job, cfg, d) in sorted(pending.items(), key=lambda item: -_training_cost(item[1][1])):
                 self.log(f"[train] {job.label}: {job.spec.model}/{job.spec.preset} on "
-                         f"{', '.join(r.name for r in job.refs)} (worker, {per_worker} thread(s))")
-                futures[pool.submit(train_stage, cfg, d, [str(r.path) for r in job.refs], job.task, per_worker)] = (job, d)
+                         f"{', '.join(r.name for r in job.refs)} (worker, {self.stage_threads} thread(s))")
+                futures[pool.submit(train_stage, cfg, d, [str(r.path) for r in job.refs], job.task,
+                                    self.stage_threads)] = (job, key)
             try:
                 for fut in as_completed(futures):  # each recorded as it finishes
-                    job, d = futures[fut]
+                    job, key = futures[fut]
                     try:
                         meta = fut.result()
                     except XIONetSimError:
@@ -352,7 +351,6 @@ class Harness:
                     except Exception as exc:
                         raise BenchmarkError(f"suite {self.suite.name}: training {job.label} failed in a worker: "
                                              f"{type(exc).__name__}: {exc}") from exc
-                    _, key, _ = self.plan(job)
                     self.cache.finish("train", key, {"label": job.label, **meta})
                     self.log(f"[train] {job.label}: done in {meta['seconds']:.0f} s")
             except BaseException:
@@ -360,17 +358,19 @@ class Harness:
                     fut.cancel()
                 raise
 
-    def train(self, label: str, spec: ModelSpec, refs: list[DataRef], task: str = "regressor",
-              platforms: list[str] | None = None, quiet: bool = False) -> TrainedModel:
+    def train(self, job: TrainJob, cfg, key: str, d: Path, quiet: bool = False) -> TrainedModel:
+        """Train one planned job here unless the cache has it, then load it; ``quiet``: do not
+        log "cached" for a job this run has just trained (in a worker)."""
         from ..train.checkpoint import load_checkpoint
 
-        cfg, key, d = self.plan(TrainJob(label, spec, refs, task, platforms))
+        label = job.label
         if not cfg.val_split:
             self.notes.append(f"{label}: no validation sequences; trained without validation (fixed epochs)")
         done = self.cache.done("train", key)
         if done is None:
-            self.log(f"[train] {label}: {spec.model}/{spec.preset} on {', '.join(r.name for r in refs)}")
-            meta = train_stage(cfg, d, [str(r.path) for r in refs], task, self.stage_threads, progress=self.progress)
+            self.log(f"[train] {label}: {job.spec.model}/{job.spec.preset} on {', '.join(r.name for r in job.refs)}")
+            meta = train_stage(cfg, d, [str(r.path) for r in job.refs], job.task, self.stage_threads,
+                               progress=self.progress)
             done = self.cache.finish("train", key, {"label": label, **meta})
         elif not quiet:
             self.log(f"[train] {label}: cached")
@@ -398,7 +398,7 @@ class Harness:
                            self.stage_threads, self.suite.experiments.inference,
                            source_fingerprint(*STAGE_SOURCES["eval"]))
 
-    def evaluate_all(self, tasks: list["EvalTask"], workers: int = 1):
+    def evaluate_all(self, tasks: list[EvalTask], workers: int = 1):
         """``(task, outcome)`` for every task in order, ``outcome`` as :meth:`outcome` gives it;
         tasks not in the cache are scored ``workers`` at a time in forked processes (each pinned
         to :attr:`stage_threads`, as the scoring in this process is)."""
@@ -423,7 +423,7 @@ class Harness:
         finally:
             _FORKED = None
 
-    def outcome(self, task: "EvalTask") -> tuple[str, object]:
+    def outcome(self, task: EvalTask) -> tuple[str, object]:
         """``("row", row)`` or ``("note", why)``: one task scored (cached), a per-sequence failure
         turned into a note; a diagnostic rung (group ``ladder``) that cannot run on one sequence
         must not cost the suite."""
@@ -793,8 +793,9 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                         "cross_platform"))
 
     tasks: list[EvalTask] = []
+    tests = h.test_sequences()
     for title, key_parts, runner, group in methods:
-        for ref, name in h.test_sequences():
+        for ref, name in tests:
             if group == "cross_platform" and ref.platform != "quadruped":
                 continue
             if group == "sim_to_real" and ref.role != "real-test":
