@@ -47,9 +47,11 @@ def test_env_episode_with_the_generator_seed_reproduces_the_sequence(options):
     for key, ref in pairs.items():
         np.testing.assert_array_equal(got[key], ref[:n], err_msg=key)
     assert np.ptp(got["trunk_p"][:, :2], axis=0).max() > 0.05  # the schedule did move it
-    # another seed is another episode
+    # another seed is another episode (after the standing lead-in, which unrandomised flat
+    # ground makes the same for every seed)
     env.reset(seed=seed + 1)
-    assert not np.array_equal(env.step(np.zeros(3))[4]["trunk_p"], infos[0]["trunk_p"])
+    other = np.concatenate([env.step(np.zeros(3))[4]["trunk_p"] for _ in infos])
+    assert not np.array_equal(other, got["trunk_p"])
 
 
 def test_run_is_advance_in_any_pieces():

@@ -387,3 +387,37 @@ def test_a_swing_foot_lands_at_the_planned_touchdown_speed(speed):
     assert v_end == pytest.approx(-speed, abs=0.01)
     assert target_z(1.0) == pytest.approx(-c.height, abs=1e-12)  # it lands on the height plane
     assert target_z(duty + 0.5 * (1 - duty)) > -c.height + 0.9 * clearance  # and clears the ground mid-swing
+
+
+def test_a_lead_in_stands_first_and_shifts_the_same_draws():
+    lim = CommandLimits()
+    plain = make_schedule("forward", 30.0, np.random.default_rng(3), lim)
+    led = make_schedule("forward", 32.0, np.random.default_rng(3), lim, lead_in_s=2.0)
+    k = round(2.0 * GRID_HZ)
+    assert np.abs(led.values[: k - round(0.2 * GRID_HZ)]).max() == 0.0  # standing (the smoothing blurs 0.15 s)
+    np.testing.assert_allclose(led.values[k + 50 : k + 2000], plain.values[50:2000], atol=1e-12)
+    with pytest.raises(ConfigError, match="lead_in_s"):
+        make_schedule("forward", 10.0, np.random.default_rng(3), lim, lead_in_s=10.0)
+
+
+def test_a_generated_robot_starts_still_so_the_filter_can_measure_its_gyro_bias():
+    """The still start is what makes the vertical gyro bias observable (issue 12): with it, the
+    bias about gravity that the filter initialises from the first second is within a few noise
+    sigmas of the simulated truth, far inside the mems preset's turn-on spread (5.2e-3 rad/s).
+    On a slope the leveller needs seconds: the robot settles until its trunk is still.
+    (The horizontal parts may still carry a little of that creep; the filter observes those
+    through tilt.)"""
+    from xionet_sim.filter.priors import static_start_gyro_bias
+
+    for seed, options in ((1, {}), (2, {}), (4, {"terrain": "slope"})):  # a slope levels slowly
+        seq = simulate_sequence("go2", 6.0, seed, "mems", options)
+        still = static_start_gyro_bias(seq.gyro, seq.accel, 200.0)
+        assert still is not None, f"seed {seed}: the lead-in is not still"
+        bias, sigma = still
+        truth = seq.extras["gt_gyro_bias"][:200].mean(axis=0)
+        up = frames.quat_to_rotmat(seq.gt_q[0])[2]  # world z in the sensor frame
+        assert abs(float(up @ (bias - truth))) < 5e-4  # the noise of a 1 s mean is ~2.4e-4
+        assert np.abs(bias - truth).max() < max(4 * sigma, 1e-3)
+        assert np.linalg.norm(seq.gt_v[-200:], axis=1).mean() > 0.1  # and then it walks
+    moving = simulate_sequence("go2", 6.0, 1, "mems", {"lead_in_s": 0.0})
+    assert static_start_gyro_bias(moving.gyro, moving.accel, 200.0) is None

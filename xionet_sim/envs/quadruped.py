@@ -3,8 +3,8 @@
 Action: the commanded (vx, vy, yaw rate) in the trunk frame (m/s, m/s, rad/s), bounded by the
 robot's command limits (``robots.GaitDefaults`` of the robot; ``action_space`` holds them). The
 gait controller rate-limits it. With ``scenario`` set, the command comes from that seeded
-schedule, read at every control tick, and the action is ignored (passive data collection
-through the Gymnasium API). An action that is not 3 finite numbers raises ConfigError either
+schedule, read at every control tick, after the generator's standing lead-in (``lead_in_s``),
+and the action is ignored (passive data collection through the Gymnasium API). An action that is not 3 finite numbers raises ConfigError either
 way (the message names the shape or the non-finite component).
 
 Episodes: ``reset(seed=s)`` sets the episode up as the generator does for seed ``s``
@@ -40,19 +40,20 @@ import numpy as np
 
 from .. import frames
 from ..errors import ConfigError, SimulationError
-from ..sim.gait import CONTROL_RATE_HZ, command_limits
+from ..sim.gait import CONTROL_RATE_HZ
 from ..sim.imu import ImuModel, get_preset
 from ..sim.quadruped import (
     CONTACT_THRESHOLD_N,
+    LEAD_IN_S,
     Chunk,
     Simulator,
     build_episode,
     center_velocities,
     episode_randomization,
     episode_rngs,
+    episode_schedule,
 )
 from ..sim.robots import QuadrupedPhysics, get_robot
-from ..sim.scenarios import make_schedule
 
 OBS_RATE_HZ = 200.0
 RENDER_SIZE = (240, 320)
@@ -83,7 +84,7 @@ class QuadrupedEnv(gym.Env):
 
     def __init__(self, robot: str = "go2", imu: str = "mems", render_mode: str | None = None,
                  scenario: str | None = None, episode_seconds: float = 60.0, control_dt: float = 0.05,
-                 terrain: str = "flat", mount: str = "imu", randomize: bool = False):
+                 terrain: str = "flat", mount: str = "imu", randomize: bool = False, lead_in_s: float = LEAD_IN_S):
         self.spec_robot = get_robot(robot)
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"field 'render_mode': expected None or 'rgb_array', got {render_mode!r}")
@@ -97,6 +98,7 @@ class QuadrupedEnv(gym.Env):
         base = get_preset(imu)
         self.imu_spec = dataclasses.replace(base, rate_hz=OBS_RATE_HZ, anti_alias_cutoff_hz=base.cutoff_hz)
         self.scenario = scenario
+        self.lead_in_s = float(lead_in_s)
         self.episode_seconds = float(episode_seconds)
         self.control_dt = float(control_dt)
         self.ticks = round(steps)
@@ -128,8 +130,8 @@ class QuadrupedEnv(gym.Env):
         self.imu_model = ImuModel(self.imu_spec, rng_imu)
         self.schedule = None
         if self.scenario is not None:
-            self.schedule = make_schedule(self.scenario, self.episode_seconds, rng_sched,
-                                          command_limits(self.spec_robot.gait, rnd.gait))
+            self.schedule = episode_schedule(self.scenario, self.episode_seconds, rng_sched, self.spec_robot, rnd,
+                                             self.lead_in_s)
         self.t = 0.0
         obs, info, _ = self._observe(settle.last(self.ticks * self.sim.substeps))
         return obs, info

@@ -39,13 +39,21 @@ from .orientation_filter import mahony
 from .robots import QuadrupedPhysics, RobotSpec, SceneParams, get_robot, ground_height, load_model
 
 SIMULATOR = "xionet_sim.quadruped"
-VERSION = "1"
+VERSION = "2"  # 2: a standing lead-in, settling until the trunk is still
 
 # ---- episode runner -------------------------------------------------------------------------
 PHYSICS_DT = 0.001
 """MuJoCo timestep of the bundled models, s (divides 1/200 s)."""
-SETTLE_S = 0.6
-"""Standing time before recording starts, s (the robot settles on its feet)."""
+SETTLE_S = 1.5
+"""Least standing time before recording starts, s (the robot settles on its feet: after 0.6 s
+its body IMU still rocks at ~0.01-0.02 rad/s; on flat ground after 1.5 s only sensor noise is
+left)."""
+SETTLED_RADPS = 0.002
+"""Trunk angular speed under which the robot counts as settled, rad/s. On a slope the leveller
+tilts the stance plane with a ~2 s time constant, and the trunk still turns at 0.01-0.04 rad/s
+after 1.5 s: a recording that started there would read that creep as a gyro bias."""
+MAX_SETTLE_S = 10.0
+"""Longest settling before recording starts anyway, s."""
 MAX_TILT_RAD = math.radians(50.0)
 """Trunk tilt beyond which the episode counts as a fall, rad."""
 FALL_CHECK_TICKS = 10
@@ -147,8 +155,9 @@ class Simulator:
         return round(1.0 / (CONTROL_RATE_HZ * PHYSICS_DT))
 
     def reset(self) -> Chunk:
-        """Put the robot standing over the origin, feet on the ground, and let it settle for
-        :data:`SETTLE_S` with a zero command. Returns the settling steps (``t < 0``); the
+        """Put the robot standing over the origin, feet on the ground, and let it settle with a
+        zero command: :data:`SETTLE_S` at least, then until the trunk turns slower than
+        :data:`SETTLED_RADPS` (at most :data:`MAX_SETTLE_S`). Returns the settling steps (``t < 0``); the
         episode's clock then stands at ``t = 0``."""
         m, d, phys, ctl = self.phys.model, self.phys.data, self.phys, self.controller
         mujoco.mj_resetData(m, d)
@@ -161,9 +170,18 @@ class Simulator:
         phys.set_joint_targets(q0)
         mujoco.mj_forward(m, d)
         ctl.reset(phys)
-        settle = round(SETTLE_S * CONTROL_RATE_HZ)
-        self.tick = -settle
-        chunk = self.advance(np.zeros(3), settle)
+        least, most, more = (round(x * CONTROL_RATE_HZ) for x in (SETTLE_S, MAX_SETTLE_S, 0.1))
+        self.tick = -most  # negative while settling: no fall checks, a zero command
+        chunks = [self.advance(np.zeros(3), least)]
+        settled = least
+        while settled < most and float(np.linalg.norm(phys.trunk_angular_velocity())) > SETTLED_RADPS:
+            chunks.append(self.advance(np.zeros(3), more))
+            settled += more
+        self.tick = 0
+        sub = self.substeps
+        chunk = Chunk((np.arange(settled * sub) - settled * sub) * PHYSICS_DT,
+                      np.concatenate([c.sensordata for c in chunks]), np.concatenate([c.command for c in chunks]),
+                      np.concatenate([c.standing for c in chunks]))
         self.check_fall(0.0)
         return chunk
 
@@ -376,6 +394,20 @@ def episode_randomization(spec: RobotSpec, rng: np.random.Generator, randomize: 
     return Randomization(terrain="flat" if terrain == "random" else terrain, gait="trot" if gait == "random" else gait)
 
 
+LEAD_IN_S = 2.0
+"""Default recorded standing time before a scenario's first command, s (``SimOptions.lead_in_s``)."""
+
+
+def episode_schedule(scenario: str, duration: float, rng: np.random.Generator, spec: RobotSpec, rnd: Randomization,
+                     lead_in_s: float = LEAD_IN_S):
+    """The episode's command schedule: ``scenario`` after a standing lead-in of ``lead_in_s``
+    (at most half the episode), within the limits of the episode's gait."""
+    from .scenarios import make_schedule
+
+    return make_schedule(scenario, duration, rng, command_limits(spec.gait, rnd.gait),
+                         lead_in_s=min(float(lead_in_s), 0.5 * float(duration)))
+
+
 def build_episode(spec: RobotSpec, rnd: Randomization, mount: str) -> Simulator:
     """The simulator of one episode, not yet reset: the scene and gait (period scaled by
     ``rnd.period_scale``) of ``rnd``, with its payload, servo gains and IMU mounting applied."""
@@ -400,6 +432,10 @@ class SimOptions:
         mount: "imu" (the robot's own IMU site) or "phone" (the phone-mount site).
         randomize: False keeps every domain-randomised quantity at its nominal value.
         name: sequence name; default ``<robot>_<seed>``.
+        lead_in_s: recorded standing time before the first command, s. Robots stand before
+            they walk, and logs start there; a still start is what lets the filter measure the
+            gyro bias (``filter.priors.static_start_gyro_bias``), whose vertical part it cannot
+            observe in motion.
     """
 
     scenario: str = "mixed"
@@ -408,6 +444,7 @@ class SimOptions:
     mount: str = "imu"
     randomize: bool = True
     name: str | None = None
+    lead_in_s: float = LEAD_IN_S
 
 
 def check_options(platform: str, options: dict) -> SimOptions:
@@ -439,7 +476,6 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mem
     """
     from ..config import from_dict
     from .imu import ImuModel, get_preset
-    from .scenarios import make_schedule
 
     opts = from_dict(SimOptions, dict(options or {}), "simulate_sequence options")
     spec = get_robot(platform)
@@ -447,7 +483,7 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mem
     rnd = episode_randomization(spec, rng_dr, opts.randomize, opts.terrain, opts.gait)
     sim = build_episode(spec, rnd, opts.mount)
     sim.reset()
-    schedule = make_schedule(opts.scenario, duration, rng_sched, command_limits(spec.gait, rnd.gait))
+    schedule = episode_schedule(opts.scenario, duration, rng_sched, spec, rnd, opts.lead_in_s)
     ep = sim.run(schedule, duration + TAIL_S)
     imu_spec = get_preset(imu)
     name = opts.name or f"{spec.name}_{int(seed):06d}"

@@ -191,11 +191,20 @@ def list_families() -> tuple[str, ...]:
     return tuple(_FAMILIES)
 
 
-def make_schedule(family: str, duration: float, rng: np.random.Generator, limits: CommandLimits | None = None) -> Schedule:
-    """A seeded command schedule of ``duration`` seconds from one family."""
+def make_schedule(family: str, duration: float, rng: np.random.Generator, limits: CommandLimits | None = None,
+                  lead_in_s: float = 0.0) -> Schedule:
+    """A seeded command schedule of ``duration`` seconds from one family, after ``lead_in_s``
+    seconds of standing (the family's segments are drawn for the rest and shifted, so the
+    random draws do not depend on the lead-in)."""
     if family not in _FAMILIES:
         raise ConfigError(f"field 'scenario': unknown scenario family '{family}', expected one of {list_families()}")
     if not duration > 0:
         raise ConfigError(f"field 'duration': expected a positive number of seconds, got {duration}")
+    if not 0.0 <= lead_in_s < duration:
+        raise ConfigError(f"field 'lead_in_s': expected seconds in [0, duration {duration}), got {lead_in_s}")
     lim = limits or CommandLimits()
-    return Schedule(family, _FAMILIES[family](rng, lim, float(duration)), float(duration), lim)
+    lead = float(lead_in_s)
+    segments = [(t0 + lead, t1 + lead, cmd) for t0, t1, cmd in _FAMILIES[family](rng, lim, float(duration) - lead)]
+    if lead > 0:
+        segments.insert(0, (0.0, lead, (0.0, 0.0, 0.0)))
+    return Schedule(family, segments, float(duration), lim)
