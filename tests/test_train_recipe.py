@@ -142,3 +142,32 @@ def test_suite_training_exposes_augmentation_and_schedule(tmp_path):
     bad.write_text(base + 'scheduler = "linear"\n')
     with pytest.raises(BenchmarkError, match="scheduler"):
         load_suite(str(bad))
+
+
+def test_loss_params_reach_the_loss_and_unknown_ones_are_refused(training_store, tmp_path):
+    """The quick suite's expert trains with a quadratic Huber zone (delta 1 m): the paper's 5 mm
+    acts as L1 on every error these networks make. A misspelt parameter must not be swallowed
+    by the loss's ``**_``."""
+    from xionet_sim.models import losses
+
+    assert losses.loss_parameters("huber_gaussian") == ("delta", "lam") and losses.loss_parameters("mse") == ()
+    obj = _Objective("regressor", "huber_gaussian", {"delta": 1.0}, 0)
+    pred = {"disp": torch.zeros(2, 3), "log_var": torch.zeros(2, 3)}
+    batch = {"y": torch.full((2, 3), 0.2)}
+    assert float(obj(pred, batch, 0)) == pytest.approx(0.5 * 0.2**2 + 1e-4 * 0.2**2, rel=1e-6)
+    assert float(_Objective("regressor", "huber_gaussian", {}, 0)(pred, batch, 0)) == pytest.approx(
+        0.005 * (0.2 - 0.0025) + 1e-4 * 0.2**2, rel=1e-6)
+    with pytest.raises(ConfigError, match="loss_params"):
+        train(_config(training_store, loss="huber_gaussian", loss_params={"detla": 1.0}), tmp_path / "bad", progress=False)
+    with pytest.raises(ConfigError, match="loss_params"):
+        train(_config(training_store, loss="mse", loss_params={"delta": 1.0}), tmp_path / "bad2", progress=False)
+    quick = load_suite("quick")
+    assert quick.expert.loss == "huber_gaussian" and quick.expert.loss_params == {"delta": 1.0}
+    bad = tmp_path / "bad.toml"
+    base = 'name = "x"\n[[sim]]\nname = "a"\nplatform = "go2"\n[expert]\nmodel = "xionet"\n'
+    bad.write_text(base + "loss_params = { detla = 1.0 }\n")
+    with pytest.raises(BenchmarkError, match="detla"):
+        load_suite(str(bad))
+    bad.write_text(base + "loss_params = { delta = -1.0 }\n")
+    with pytest.raises(BenchmarkError, match="loss_params.delta"):
+        load_suite(str(bad))

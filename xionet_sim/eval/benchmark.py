@@ -306,6 +306,7 @@ class Harness:
             data=tuple(str(r.path) for r in job.refs),
             platforms=tuple(job.platforms or ()),
             loss="auto" if job.task == "classifier" else job.spec.loss,
+            loss_params=dict(job.spec.loss_params) if job.task != "classifier" else {},
             seed=self.suite.seed,
             **budget.train_kwargs(job.task, job.spec.loss),
         )
@@ -664,12 +665,14 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     for ab in exp.ablations:
         if ab in ablation_specs:
             title, overrides, loss = ablation_specs[ab]
+            # a variant with its own loss drops the expert's loss_params: they belong to its loss
             spec = dataclasses.replace(suite.expert, overrides={**suite.expert.overrides, **overrides},
-                                       loss=loss or suite.expert.loss)
+                                       loss=loss or suite.expert.loss,
+                                       loss_params={} if loss else dict(suite.expert.loss_params))
             variant_prefixes[title] = ab
             jobs += [TrainJob(f"{ab}/{p}", spec, h.stores(p)) for p in platforms]
     if exp.loss_coverage:
-        spec = dataclasses.replace(suite.expert, loss="tlio_nll")
+        spec = dataclasses.replace(suite.expert, loss="tlio_nll", loss_params={})
         variant_prefixes["TLIO loss"] = "tlio_loss"
         jobs += [TrainJob(f"tlio_loss/{p}", spec, h.stores(p)) for p in platforms]
     if exp.joint_model:

@@ -141,13 +141,15 @@ class Training:
 
 @dataclass
 class ModelSpec:
-    """One network to train: a registry name, a preset, overrides and a loss."""
+    """One network to train: a registry name, a preset, overrides, a loss and its keyword
+    arguments (``loss_params``, e.g. ``huber_gaussian``'s ``delta`` and ``lam``)."""
 
     model: str
     preset: str = "cpu"
     loss: str = "huber_gaussian"
     label: str = ""
     overrides: dict = field(default_factory=dict)
+    loss_params: dict = field(default_factory=dict)
 
     @property
     def title(self) -> str:
@@ -319,6 +321,14 @@ def _check_model(where: str, table: str, spec: ModelSpec, kind: str = "regressor
         if spec.loss in losses.NEEDS_COVARIANCE and not entry.has_covariance:
             raise BenchmarkError(f"{where}: {table} field 'loss' is '{spec.loss}' but model '{spec.model}' has no "
                                  "covariance head (use 'mse')")
+        accepted = losses.loss_parameters(spec.loss)
+        for name, value in spec.loss_params.items():
+            if name not in accepted:
+                raise BenchmarkError(f"{where}: {table} field 'loss_params': '{name}' is not a parameter of loss "
+                                     f"'{spec.loss}' (it takes: {', '.join(accepted) or 'none'})")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise BenchmarkError(f"{where}: {table} field 'loss_params.{name}': expected a positive number, "
+                                     f"got {value!r}")
     _check_overrides(where, f"{table} field 'overrides'", spec.model, spec.overrides)
 
 

@@ -10,6 +10,7 @@ factor by a triangular solve: no explicit inverse, stable for ill-conditioned co
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 
@@ -19,7 +20,10 @@ import torch.nn.functional as F
 from ..errors import ModelError
 
 HUBER_DELTA = 0.005
-"""AirIO / X-IONet Huber threshold on the displacement error (m)."""
+"""AirIO / X-IONet Huber threshold on the displacement error (m). Every error these networks
+make on a 1 s window (0.05-1 m) is far above it, so the term acts as an L1 loss; under CPU
+budgets that converges slower than a quadratic one (``benchmarks/suites/quick.toml`` sets
+``delta`` and says what it measured)."""
 NLL_WEIGHT = 1e-4
 """AirIO / X-IONet weight lambda of the Gaussian term."""
 
@@ -92,3 +96,14 @@ def get_loss(name: str) -> Callable[..., torch.Tensor]:
         return LOSSES[name]
     except KeyError:
         raise ModelError(f"unknown loss '{name}'; known: {', '.join(sorted(LOSSES))}") from None
+
+
+TRAINER_SET = frozenset({"detach_var"})
+"""Loss keywords the trainer sets per epoch, not the user."""
+
+
+def loss_parameters(name: str) -> tuple[str, ...]:
+    """The keyword arguments a user may set for loss ``name`` (``loss_params``)."""
+    sig = inspect.signature(get_loss(name))
+    return tuple(p.name for p in list(sig.parameters.values())[2:]
+                 if p.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD and p.name not in TRAINER_SET)
