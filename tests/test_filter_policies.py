@@ -172,12 +172,14 @@ def test_gate_off_filter_on_an_error_free_go2_turning_in_place_does_not_diverge(
 
     seq = simulate_sequence("go2", 60.0, 1002, "error_free:mems")
     cfg = ekf_config_for(seq, {"meas_cov_scale": 1.0, "gate_chi2": None})
-    traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), cfg, target="imu")
+    # no still-start bias initialisation (the robot now starts standing): it would replace the
+    # prior this test is about with the still start's much smaller sigma
+    traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), cfg, static_bias=False, target="imu")
     e = np.linalg.norm(traj.p_est - traj.p_gt, axis=1)
     assert not res.stats.diverged and np.sqrt(np.mean(e**2)) < 0.3
     wide = dataclasses.replace(cfg, init_sigma_gyro_bias=np.hypot(PRESETS["mems"].gyro_turn_on_bias,
                                                                  PRESETS["mems"].gyro_bias_instability))
-    _, res_wide = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), wide, target="imu")
+    _, res_wide = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q), wide, static_bias=False, target="imu")
     assert res_wide.stats.diverged  # the evidence for the cap
 
 
