@@ -342,3 +342,38 @@ def test_data_info_and_convert_take_the_upstream_tree(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["totals"]["sequences"] == 4
     assert main(["data", "convert", "--from", "tyrex", str(tmp_path / "up"), str(tmp_path / "store")]) == 0
     assert {s.name for s in DatasetStore(tmp_path / "store")} == want["read"]
+
+
+def test_ios_gyro_bias_implied_by_the_attitude_is_removed(tmp_path):
+    """iOS's gyroscope.txt is raw while its attitude is from a bias-compensated gyro: the
+    default read removes the bias the attitude implies, ``gyro='uncalibrated'`` keeps it."""
+    d = write_ios(tmp_path, n=600)
+    t = np.loadtxt(d / "gyroscope.txt")[:, 0]
+    rate, bias = np.array([0.1, -0.3, 0.5]), np.array([0.11, -0.025, 0.012])
+    q = frames.from_scipy(Rotation.from_rotvec(np.outer(t - t[0], rate)))
+    np.savetxt(d / "gyroscope.txt", np.column_stack([t, np.tile(rate + bias, (len(t), 1))]))
+    np.savetxt(d / "attitude.txt", np.column_stack([t, q]))
+    (cal,) = tyrex.read(tmp_path)
+    np.testing.assert_allclose(cal.meta["gyro_bias_removed"], bias, atol=1e-6)
+    np.testing.assert_allclose(cal.gyro, np.tile(rate, (len(cal), 1)), atol=1e-6)
+    (raw,) = tyrex.read(tmp_path, gyro="uncalibrated")
+    np.testing.assert_allclose(raw.gyro, np.tile(rate + bias, (len(raw), 1)), atol=1e-9)
+    assert "gyro_bias_removed" not in raw.meta and raw.meta["gyro_source"] == "gyroscope.txt"
+
+
+def test_real_ios_gyro_bias_agrees_with_the_motion_capture(tyrex_root):
+    """On the shared iPhone 5 recordings the bias the phone's attitude implies (~0.11 rad/s about
+    x) is that of the gyro against the motion capture within ~0.03 rad/s: after removing it
+    the mean rate error is under 0.04 rad/s (0.02-0.03 measured; it was 0.1)."""
+    for seq in tyrex.read(tyrex_root):
+        if seq.meta["os"] != "ios":
+            continue
+        removed = np.array(seq.meta["gyro_bias_removed"])
+        assert 0.05 < np.linalg.norm(removed) < 0.3, seq.name
+        ok = seq.valid[:-1] & seq.valid[1:]
+        R = frames.to_scipy(np.where(seq.valid[:, None], np.nan_to_num(seq.gt_q), [1.0, 0.0, 0.0, 0.0]))
+        w_gt = (R[:-1].inv() * R[1:]).as_rotvec() / np.diff(seq.t)[:, None]
+        # the mean: a per-sample median of rates differentiated from 60 Hz mocap is skewed by
+        # the fast swing of running (RunningPocket: 0.11 on y, against a mean of 0.017)
+        left = (0.5 * (seq.gyro[:-1] + seq.gyro[1:]) - w_gt)[ok].mean(axis=0)
+        assert np.linalg.norm(left) < 0.04, (seq.name, left)

@@ -24,6 +24,15 @@ What the reader does and why:
 * iOS accelerometers report ``-raw`` in g: specific force is ``-9.80665 * raw`` m/s^2.
 * Android uses the OS's bias-compensated ``gyroscope-calibrated.txt`` unless
   ``gyro="uncalibrated"`` (raw ``gyroscope.txt`` columns 1-3, drift estimate dropped).
+* iOS writes the raw rate (CMGyroData) to ``gyroscope.txt``, while its ``attitude.txt``
+  (CMAttitude) comes from a bias-compensated gyro. The default ``gyro="calibrated"`` removes
+  the constant bias that the phone's own attitude implies (:func:`attitude_gyro_bias`), so both
+  platforms give what their OS calibrates. The shared iPhone 5's is ~0.11 rad/s about x (6
+  deg/s; the motion capture gives 0.094): uncorrected, an EKF whose gyro-bias prior is a few
+  1e-3 rad/s gated half of even true displacements and diverged. The removed bias is in
+  ``meta["gyro_bias_removed"]``; it is per recording and non-causal (a median over the
+  recording), and it carries the attitude's own errors (~0.02 rad/s against the motion
+  capture here).
 * Ground truth: the Qualisys rigid body holding the phone. Frame ``k`` is at mocap time
   ``k / FrameRate``; phone time = mocap time - ``timeAlignment`` offset. Positions mm -> m,
   ``Rotations`` is a column-major 3x3 rigid-body-to-world matrix. Lost frames (NaN) become
@@ -208,6 +217,23 @@ def _stream(path: Path, columns, field: str, t0: float = 0.0) -> tuple[np.ndarra
     return t, data[:, 1:]
 
 
+def attitude_gyro_bias(t_gyr: np.ndarray, gyr: np.ndarray, t_ori: np.ndarray, q_ori: np.ndarray,
+                       where: str | Path = "attitude.txt") -> np.ndarray:
+    """The constant gyro bias (3,) implied by the phone's attitude estimate: the median over the
+    recording of the raw rate minus the body rate of successive attitude quaternions
+    (world-from-sensor, so ``log(R_k^T R_k+1) / dt`` is the rate in the sensor frame). The
+    median keeps the estimate off the attitude filter's fast corrections."""
+    dt = np.diff(t_ori)
+    R = frames.to_scipy(q_ori)
+    w_att = (R[:-1].inv() * R[1:]).as_rotvec() / np.where(dt > 0, dt, np.inf)[:, None]
+    t_mid = 0.5 * (t_ori[:-1] + t_ori[1:])
+    use = (dt > 0) & (t_mid >= t_gyr[0]) & (t_mid <= t_gyr[-1])
+    if use.sum() < 10:
+        raise DataFormatError(where, "time", "too few attitude samples inside the gyroscope's time span "
+                              "to estimate the gyro bias (read with gyro='uncalibrated')")
+    return np.median(interp_linear(t_gyr, gyr, t_mid[use]) - w_att[use], axis=0)
+
+
 def read_sequence(seq_dir, gyro: str = "calibrated") -> ImuSequence:
     seq_dir = Path(seq_dir)
     if gyro not in ("calibrated", "uncalibrated"):
@@ -230,6 +256,12 @@ def read_sequence(seq_dir, gyro: str = "calibrated") -> ImuSequence:
         gyro_file = "gyroscope.txt"
         t_ori, q_ori = _stream(seq_dir / "attitude.txt", 5, "attitude", t0)  # w x y z
         ori_file = seq_dir / "attitude.txt"
+        if gyro == "calibrated":
+            check_unit_quaternions(ori_file, "quaternion", q_ori)
+            bias = attitude_gyro_bias(t_gyr, gyr, t_ori, frames.normalize(q_ori), ori_file)
+            gyr = gyr - bias
+            gyro_file = "gyroscope.txt minus the bias implied by attitude.txt"
+            meta["gyro_bias_removed"] = [round(float(b), 6) for b in bias]
         meta.update(os="ios", device=f"Apple {info['phone']}" if info["phone"] else "Apple iPhone", accel_units_source="-g")
     else:
         props_path = seq_dir / "record.properties"
