@@ -44,7 +44,11 @@ finer than its noise).
   value ("several deg/h" in DESIGN.md).
 - `phone` (alias `iphone`): an iPhone-class consumer MEMS IMU: gyro noise 0.01 deg/s/sqrt(Hz),
   accelerometer 150 micro-g/sqrt(Hz), bias instability 10 deg/h and 60 micro-g, turn-on biases
-  of tenths of a deg/s and about 10 mg (phones recalibrate at run time; raw sensors do not),
+  of tenths of a deg/s and about 10 mg (phones recalibrate at run time; raw sensors do not:
+  the shared Tyrex set's raw gyros read 0.069 rad/s about z (Nexus 5, the OS's drift estimate)
+  and 0.11 rad/s about x (iPhone 5, implied by its attitude), while the Nexus 5's calibrated gyro
+  lying on a table reads 1e-3-7e-3 rad/s until the OS re-estimates, then ~2e-3; the preset
+  models the calibrated stream the readers deliver),
   accelerometer range +-8 g as the iPhone 5 recordings of the Tyrex set show, 100 Hz output,
   timestamps with about 0.1 ms jitter (the Tyrex iPhone 5 timestamps: standard deviation of
   successive steps 0.05-0.3 ms).
