@@ -125,23 +125,24 @@ def test_tlio_variance_detach_is_relative_to_the_epochs(training_store, tmp_path
         _config(training_store, tlio_detach_fraction=1.5)
 
 
+def _suite_refuses(tmp_path, lines: str, match: str) -> None:
+    """A minimal suite (one Go2 set, an X-IONet expert) plus ``lines`` after its [expert] table
+    is refused at load time with an error that names ``match``."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[[sim]]\nname = "a"\nplatform = "go2"\n[expert]\nmodel = "xionet"\n' + lines + "\n")
+    with pytest.raises(BenchmarkError, match=match):
+        load_suite(str(bad))
+
+
 def test_suite_training_exposes_augmentation_and_schedule(tmp_path):
     quick = load_suite("quick").training
     cfg = TrainConfig(**quick.train_kwargs())
     assert cfg.augment.gravity_tilt_deg == quick.gravity_tilt_deg and cfg.scheduler == quick.scheduler
     assert TrainConfig(**quick.train_kwargs("classifier")).augment == Augment()
     assert cfg.tlio_detach_fraction == quick.tlio_detach_fraction == 0.5  # short budgets fit the mean longer
-    bad = tmp_path / "bad.toml"
-    base = 'name = "x"\n[[sim]]\nname = "a"\nplatform = "go2"\n[expert]\nmodel = "xionet"\n[training]\n'
-    bad.write_text(base + "gravity_tilt_deg = -1.0\n")
-    with pytest.raises(BenchmarkError, match="gravity_tilt_deg"):
-        load_suite(str(bad))
-    bad.write_text(base + "tlio_detach_fraction = 1.5\n")
-    with pytest.raises(BenchmarkError, match="tlio_detach_fraction"):
-        load_suite(str(bad))
-    bad.write_text(base + 'scheduler = "linear"\n')
-    with pytest.raises(BenchmarkError, match="scheduler"):
-        load_suite(str(bad))
+    for line, field in (("gravity_tilt_deg = -1.0", "gravity_tilt_deg"), ("tlio_detach_fraction = 1.5", "tlio_detach_fraction"),
+                        ('scheduler = "linear"', "scheduler")):
+        _suite_refuses(tmp_path, "[training]\n" + line, field)
 
 
 def test_loss_params_reach_the_loss_and_unknown_ones_are_refused(training_store, tmp_path):
@@ -163,11 +164,5 @@ def test_loss_params_reach_the_loss_and_unknown_ones_are_refused(training_store,
         train(_config(training_store, loss="mse", loss_params={"delta": 1.0}), tmp_path / "bad2", progress=False)
     quick = load_suite("quick")
     assert quick.expert.loss == "huber_gaussian" and quick.expert.loss_params == {"delta": 1.0}
-    bad = tmp_path / "bad.toml"
-    base = 'name = "x"\n[[sim]]\nname = "a"\nplatform = "go2"\n[expert]\nmodel = "xionet"\n'
-    bad.write_text(base + "loss_params = { detla = 1.0 }\n")
-    with pytest.raises(BenchmarkError, match="detla"):
-        load_suite(str(bad))
-    bad.write_text(base + "loss_params = { delta = -1.0 }\n")
-    with pytest.raises(BenchmarkError, match="loss_params.delta"):
-        load_suite(str(bad))
+    _suite_refuses(tmp_path, "loss_params = { detla = 1.0 }", "detla")
+    _suite_refuses(tmp_path, "loss_params = { delta = -1.0 }", "loss_params.delta")

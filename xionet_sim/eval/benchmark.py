@@ -306,7 +306,7 @@ class Harness:
             data=tuple(str(r.path) for r in job.refs),
             platforms=tuple(job.platforms or ()),
             loss="auto" if job.task == "classifier" else job.spec.loss,
-            loss_params=dict(job.spec.loss_params) if job.task != "classifier" else {},
+            loss_params=dict(job.spec.loss_params),
             seed=self.suite.seed,
             **budget.train_kwargs(job.task, job.spec.loss),
         )

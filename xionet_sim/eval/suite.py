@@ -321,14 +321,10 @@ def _check_model(where: str, table: str, spec: ModelSpec, kind: str = "regressor
         if spec.loss in losses.NEEDS_COVARIANCE and not entry.has_covariance:
             raise BenchmarkError(f"{where}: {table} field 'loss' is '{spec.loss}' but model '{spec.model}' has no "
                                  "covariance head (use 'mse')")
-        accepted = losses.loss_parameters(spec.loss)
-        for name, value in spec.loss_params.items():
-            if name not in accepted:
-                raise BenchmarkError(f"{where}: {table} field 'loss_params': '{name}' is not a parameter of loss "
-                                     f"'{spec.loss}' (it takes: {', '.join(accepted) or 'none'})")
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-                raise BenchmarkError(f"{where}: {table} field 'loss_params.{name}': expected a positive number, "
-                                     f"got {value!r}")
+        try:
+            losses.check_loss_params(spec.loss, spec.loss_params)
+        except XIONetSimError as exc:
+            raise BenchmarkError(f"{where}: {table} {exc}") from None
     _check_overrides(where, f"{table} field 'overrides'", spec.model, spec.overrides)
 
 

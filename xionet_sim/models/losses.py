@@ -17,7 +17,7 @@ from collections.abc import Callable
 import torch
 import torch.nn.functional as F
 
-from ..errors import ModelError
+from ..errors import ConfigError, ModelError
 
 HUBER_DELTA = 0.005
 """AirIO / X-IONet Huber threshold on the displacement error (m). Every error these networks
@@ -107,3 +107,16 @@ def loss_parameters(name: str) -> tuple[str, ...]:
     sig = inspect.signature(get_loss(name))
     return tuple(p.name for p in list(sig.parameters.values())[2:]
                  if p.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD and p.name not in TRAINER_SET)
+
+
+def check_loss_params(name: str, params: dict) -> None:
+    """ConfigError naming the field when ``params`` holds a keyword loss ``name`` does not take
+    (the losses swallow unknown keywords through ``**_``, so a misspelt one would be ignored)
+    or a value that is not a positive number."""
+    accepted = loss_parameters(name)
+    for key, value in params.items():
+        if key not in accepted:
+            raise ConfigError(f"field 'loss_params': '{key}' is not a parameter of loss '{name}' "
+                              f"(it takes: {', '.join(accepted) or 'none'})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise ConfigError(f"field 'loss_params.{key}': expected a positive number, got {value!r}")

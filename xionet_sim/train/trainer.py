@@ -309,14 +309,14 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
         losses.get_loss(loss_name)
         if loss_name in losses.NEEDS_COVARIANCE and not entry.has_covariance:
             raise ConfigError(f"train config: field 'loss' is '{loss_name}' but model '{config.model}' has no covariance head")
-        unknown = sorted(set(config.loss_params) - set(losses.loss_parameters(loss_name)))
-        if unknown:
-            raise ConfigError(f"train config: field 'loss_params' has {unknown}, which loss '{loss_name}' does not take "
-                              f"(it takes: {', '.join(losses.loss_parameters(loss_name)) or 'none'})")
-    elif config.loss_params:
-        raise ConfigError("train config: field 'loss_params' is set but a classifier trains with cross-entropy, "
-                          "which takes none")
+        try:
+            losses.check_loss_params(loss_name, config.loss_params)
+        except ConfigError as exc:
+            raise ConfigError(f"train config: {exc}") from None
     else:
+        if config.loss_params:
+            raise ConfigError("train config: field 'loss_params' is set but a classifier trains with cross-entropy, "
+                              "which takes none")
         loss_name = "cross_entropy"
     objective = _Objective(task, loss_name, config.loss_params, round(config.tlio_detach_fraction * config.epochs))
     monitor = _monitor_of(config, task, val_ds is not None)

@@ -256,12 +256,6 @@ def read_sequence(seq_dir, gyro: str = "calibrated") -> ImuSequence:
         gyro_file = "gyroscope.txt"
         t_ori, q_ori = _stream(seq_dir / "attitude.txt", 5, "attitude", t0)  # w x y z
         ori_file = seq_dir / "attitude.txt"
-        if gyro == "calibrated":
-            check_unit_quaternions(ori_file, "quaternion", q_ori)
-            bias = attitude_gyro_bias(t_gyr, gyr, t_ori, frames.normalize(q_ori), ori_file)
-            gyr = gyr - bias
-            gyro_file = "gyroscope.txt minus the bias implied by attitude.txt"
-            meta["gyro_bias_removed"] = [round(float(b), 6) for b in bias]
         meta.update(os="ios", device=f"Apple {info['phone']}" if info["phone"] else "Apple iPhone", accel_units_source="-g")
     else:
         props_path = seq_dir / "record.properties"
@@ -281,6 +275,11 @@ def read_sequence(seq_dir, gyro: str = "calibrated") -> ImuSequence:
         meta.update(os="android", device=device, os_version=props.get("OSVersion"), accel_units_source="m/s^2")
     check_unit_quaternions(ori_file, "quaternion", q_ori)
     q_ori = frames.normalize(q_ori)
+    if ios and gyro == "calibrated":
+        bias = attitude_gyro_bias(t_gyr, gyr, t_ori, q_ori, ori_file)
+        gyr = gyr - bias
+        gyro_file = "gyroscope.txt minus the bias implied by attitude.txt"
+        meta["gyro_bias_removed"] = [round(float(b), 6) for b in bias]
 
     # units sanity on the raw streams before anything is interpolated (running is far from 1 g)
     check_gravity_units(seq_dir / "accelerometer.txt", "accelerometer", t_acc, accel, interp_linear(t_gyr, gyr, t_acc))
