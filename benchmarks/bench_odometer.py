@@ -18,7 +18,13 @@ second of wall (and of process CPU) time for the whole stream. ``filter only`` i
 stream with a constant measurement that still asks for the window: what the EKF costs.
 On a shared machine the CPU-time factor is the better estimate of one free core.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_odometer.py [--seconds 20] [--presets cpu paper]
+``lockstep``: ``--streams`` walks (other seeds) scored at once, as the suites score their test
+sequences (``filter.runner.run_filters`` through ``eval.pipeline.run_ekf_many``: each round of
+updates runs the networks on one batch of windows), against the same walks one after the other
+with one window per call, in the same run, at the EKF's default 20 Hz updates and at the
+suites' 10 Hz; checked within 1e-3 m of the one-at-a-time trajectories.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_odometer.py [--seconds 20] [--presets cpu paper] [--streams 8]
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from xionet_sim.eval import online
 from xionet_sim.eval.pipeline import RoutedSource
 from xionet_sim.filter import synthetic
 from xionet_sim.filter.ekf import EkfConfig
-from xionet_sim.filter.runner import InitialState, OnlineFilter, run_filter
+from xionet_sim.filter.runner import FilterJob, InitialState, OnlineFilter, run_filter, run_filters
 from xionet_sim.models import registry
 from xionet_sim.train.checkpoint import save_checkpoint
 
@@ -107,6 +113,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="length of the synthetic walk (default 20 s)")
     ap.add_argument("--presets", nargs="+", default=["cpu", "paper"])
     ap.add_argument("--backends", nargs="+", default=["offline", "torch", "onnx"])
+    ap.add_argument("--streams", type=int, default=8, help="walks scored together in the lockstep rows (0: none)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     tr = synthetic.random_walk(args.seconds, seed=0)
@@ -167,7 +174,54 @@ def main(argv=None) -> int:
                   f"median update latency ratio torch / onnx {by['torch'][2] / by['onnx'][2]:.2f}")
     print("offline median = mean seconds per update over the whole run (run_filter gives no per-update times). "
           f"Target: cpu presets, routed, >= {TARGET_REALTIME:.0f}x real time on one core.")
+    if args.streams > 1:
+        lockstep(args, config)
     return 0
+
+
+def batched(sources):
+    """``run_filters``' ``measure_many`` over per-walk sources that share their models."""
+    return lambda asks: sources[0].measure_many([(sources[k], ask.x, ask.i) for k, ask in asks])
+
+
+def lockstep(args, config: EkfConfig) -> None:
+    """``--streams`` walks one at a time (one window per network call) and in lockstep (one
+    batch per round of updates), per preset, backend and update rate: real-time factors (IMU
+    seconds of all walks per second of CPU time) and their ratio."""
+    import dataclasses
+
+    walks = []
+    for k in range(args.streams):
+        tr = synthetic.random_walk(args.seconds, seed=10 + k)
+        gyro, accel, _, _ = synthetic.add_imu_errors(tr, seed=20 + k)
+        walks.append((tr, gyro, accel, InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v)))
+    total = sum(float(tr.t[-1] - tr.t[0]) for tr, *_ in walks)
+    print(f"\nlockstep: {args.streams} walks of {args.seconds:.0f} s ({total:.0f} s of IMU), one thread; "
+          "RT = IMU seconds / CPU seconds")
+    print(f"{'preset':7s} {'backend':8s} {'updates':>7s} {'one by one':>10s} {'lockstep':>9s} {'ratio':>6s}  check")
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in args.presets:
+            path = make_run(Path(tmp), preset)
+            for backend in [b for b in args.backends if b in ("torch", "onnx")]:
+                if backend == "onnx" and not online.onnxruntime_available():
+                    continue
+                models = online.load_models(path, backend, threads=1).models
+                for every in (10, 20):
+                    cfg = dataclasses.replace(config, update_every=every)
+                    c0 = time.process_time()
+                    alone = [run_filter(tr.t, g, a, online.RoutedModels(models, PLATFORMS), cfg, init)
+                             for tr, g, a, init in walks]
+                    c_alone = time.process_time() - c0
+                    sources = [online.RoutedModels(models, PLATFORMS) for _ in walks]
+                    sources[0].measure_many([(sources[0], np.zeros((6, 200), np.float32), 0)] * 2)  # warm
+                    sources[0].decisions.clear()
+                    jobs = [FilterJob(tr.t, g, a, src, cfg, init) for (tr, g, a, init), src in zip(walks, sources)]
+                    c0 = time.process_time()
+                    together = run_filters(jobs, batched(sources))
+                    c_lock = time.process_time() - c0
+                    err = max(float(np.nanmax(np.abs(x.p - y.p))) for x, y in zip(alone, together))
+                    print(f"{preset:7s} {backend:8s} {200 / every:5.0f}Hz {total / c_alone:9.1f}x {total / c_lock:8.1f}x "
+                          f"{c_alone / c_lock:5.2f}x  max |dp| {err:.1e} m{'' if err < 1e-3 else ' MISMATCH'}")
 
 
 class _Plain:

@@ -174,3 +174,52 @@ def test_ladder_names_the_rung_that_adds_the_most_error(tmp_path):
     md = render_markdown({**results, "rows": [{**results["rows"][0], **r, "group": "ladder"} for r in rows]})
     assert "sim: the largest step is rung '(a) EKF + true IMU displacement' (+1.40 m ATE): the IMU's errors" in md
     assert "real: the largest step is rung '(a) EKF + true IMU displacement' (+2.00 m ATE): the filter on its own IMU" in md
+
+
+def test_lockstep_units_are_fixed_keyed_and_one_bad_sequence_costs_itself(tmp_path):
+    """Scoring units: consecutive tasks of one method whose runner has ``many``, at most
+    LOCKSTEP_SEQUENCES each, the others alone; a grouped task's cache key names its unit; a unit
+    whose lockstep run fails is scored sequence by sequence, so only the bad one becomes a note."""
+    from helpers import make_training_store
+
+    from xionet_sim.eval import benchmark as B
+    from xionet_sim.eval.suite import Experiments, ModelSpec, SimDataset, Suite, Training
+
+    store = make_training_store(tmp_path / "store")
+    ref = B.DataRef("set", store.root, "k", "pedestrian", "sim")
+    names = ["tr0", "tr1", "va0"] * 4
+    calls = []
+
+    def alone(seq):
+        if seq.name == "va0":
+            raise BenchmarkError("no ground truth")
+        calls.append(("one", seq.name))
+        n = len(seq.t)
+        return B.TrajectoryResult(seq.name, seq.t, seq.gt_p + 0.1, seq.gt_p, np.ones(n, bool)), {}
+
+    def many(seqs):
+        calls.append(("many", len(seqs)))
+        return [alone(s) for s in seqs]
+
+    alone.many = many
+
+    def other(seq):  # a runner without many
+        return alone(seq)
+    tasks = [B.EvalTask("m", [], ref, n, alone, "main") for n in names]
+    tasks += [B.EvalTask("o", [], ref, n, other, "main") for n in names[:2]]
+    units = B.lockstep_batches(tasks)
+    assert [len(u) for u in units] == [B.LOCKSTEP_SEQUENCES, 12 - B.LOCKSTEP_SEQUENCES, 1, 1]
+    assert tasks[0].batch == tuple(f"set/{n}" for n in names[:B.LOCKSTEP_SEQUENCES]) and tasks[-1].batch == ()
+    suite = Suite(name="t", description="", sim=[SimDataset("s", "pedestrian", 2, 10.0, "phone", 1)], real=[], expert=ModelSpec("xionet", "cpu"), baselines=[],
+                  training=Training(), ekf={}, experiments=Experiments())
+    h = B.Harness(suite, tmp_path / "out", log=lambda m: None, progress=False)
+    keyed = h.eval_key("m", [], ref, "tr0", tasks[0].batch)
+    assert keyed != h.eval_key("m", [], ref, "tr0") != h.eval_key("m", [], ref, "tr0", tasks[8].batch)
+    out = list(h.evaluate_all(tasks))
+    assert [t.name for t, _ in out] == [t.name for t in tasks]
+    kinds = [kind for _, (kind, _) in out]
+    assert kinds == ["note" if t.name == "va0" else "row" for t in tasks]
+    assert ("many", B.LOCKSTEP_SEQUENCES) in calls  # tried together, then one by one
+    rows = [v for _, (kind, v) in out if kind == "row"]
+    assert all(r["ate"] == pytest.approx(0.1 * np.sqrt(3)) and r["duration_s"] > 0 for r in rows)
+    assert {r["lockstep"] for r in rows} == {B.LOCKSTEP_SEQUENCES, 12 - B.LOCKSTEP_SEQUENCES, 1}

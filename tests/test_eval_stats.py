@@ -119,14 +119,17 @@ def test_main_table_shows_model_cost_and_budget():
               "expert/quadruped": {"seconds": 30.0, "parameters": 5000, "flops_per_window": 9_000_000,
                                    "history": hist[:2]},
               "TLIO": {"seconds": 5.0, "parameters": 7000, "flops_per_window": 3_000_000, "history": hist}}
-    results = _results(_rows({"X-IONet": [1.0, 2.0], "TLIO": [2.0, 3.0]}), models=models,
+    rows = _rows({"X-IONet": [1.0, 2.0], "TLIO": [2.0, 3.0]})
+    for r in rows:  # 120 s sequences scored in 2 s (X-IONet) and 1 s (TLIO) each
+        r.update(duration_s=120.0, seconds=2.0 if r["method"] == "X-IONet" else 1.0)
+    results = _results(rows, models=models,
                        method_models={"X-IONet": ["classifier", "expert/pedestrian", "expert/quadruped"],
                                       "TLIO": ["TLIO"]},
                        suite={"name": "t", "training": {"epochs": 3, "max_windows_per_epoch": 5000, "batch_size": 128}})
     md = render_markdown(results)
-    assert "| parameters | MFLOPs / window | training (s) | steps |" in md
-    assert "| 11,000 | 11.00 | 60 | 120 / 120 / 80 |" in md  # params: all; FLOPs: classifier + one expert
-    assert "| 7,000 | 3.00 | 5 | 120 |" in md
+    assert "| parameters | MFLOPs / window | training (s) | steps | scoring (x real time) |" in md
+    assert "| 11,000 | 11.00 | 60 | 120 / 120 / 80 | 60x |" in md  # params: all; FLOPs: classifier + one expert
+    assert "| 7,000 | 3.00 | 5 | 120 | 120x |" in md
     assert "matched in optimiser steps, not wall clock" in md and "expert/quadruped 80" in md
 
 

@@ -231,3 +231,40 @@ def test_cli_errors_are_one_line(runs, tmp_path, capsys):
     assert "\n" not in err and "nope.h5" in err
     assert main(["export", "--model", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
     assert "neither a benchmark run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_sequences_in_lockstep_share_network_batches_and_keep_their_results(runs, backend):
+    """run_ekf_many: each sequence's trajectory is its own run_ekf's (up to the networks' float
+    rounding at another batch size), its decisions its own, while the windows of the sequences
+    go through the networks together."""
+    from xionet_sim.eval.pipeline import run_ekf_many
+
+    if backend == "onnx" and not HAVE_ONNX:
+        pytest.skip("onnx and onnxruntime are not installed (pip install 'xionet-sim[onnx]')")
+    seqs = [tumbling_sequence(n=n, seed=s) for n, s in ((805, 3), (1210, 4), (630, 5))]
+    run = online.load_run(runs["bench"])
+    models = online.TorchModels(run) if backend == "torch" else online.OnnxModels.from_run(run)
+    alone = []
+    for s in seqs:
+        src = online.RoutedModels(models, run.platforms, run.fixed_covs)
+        alone.append((src, run_ekf(s, src, ekf_config_for(s))[1]))
+    sizes = []
+    expert_many = models.expert_many
+    models.expert_many = lambda k, X: sizes.append(len(X)) or expert_many(k, X)
+    sources = [online.RoutedModels(models, run.platforms, run.fixed_covs) for _ in seqs]
+    together = run_ekf_many(seqs, sources, [ekf_config_for(s) for s in seqs])
+    assert max(sizes) == 3 and sum(sizes) == sum(len(src.decisions) for src, _ in alone)
+    for (src, ref), (traj, res), mine in zip(alone, together, sources):
+        assert res.stats.accepted == ref.stats.accepted > 10
+        np.testing.assert_allclose(res.p, ref.p, atol=1e-5, rtol=0)
+        np.testing.assert_array_equal(res.updates.status, ref.updates.status)
+        np.testing.assert_array_equal(traj.p_est, res.p)
+        assert [(i, k) for i, k, _ in mine.decisions] == [(i, k) for i, k, _ in src.decisions]
+        np.testing.assert_allclose([c for *_, c in mine.decisions], [c for *_, c in src.decisions], atol=1e-6)
+    # sources without a shared batch measure one window at a time: run_ekf's results to the bit
+    plain = run_ekf_many(seqs[:2], [RoutedSource(run.classifier, run.experts, run.platforms) for _ in range(2)],
+                         [ekf_config_for(s) for s in seqs[:2]])
+    for (_, ref), (_, res) in zip(alone, plain):
+        if backend == "torch":
+            _assert_same_result(res, ref)

@@ -31,14 +31,13 @@ from ..models.classifier import Router
 from . import metrics
 from .cache import StageCache, content_key, source_fingerprint
 from .pipeline import (
-    ModelSource,
-    RoutedSource,
     TrajectoryResult,
     ekf_config_for,
     integrate_displacements,
     network_only_windows,
     predict_displacements,
     run_ekf,
+    run_ekf_many,
     run_network_only,
     run_oracle,
 )
@@ -100,7 +99,10 @@ class TrainJob:
 
 @dataclass
 class EvalTask:
-    """One method scored on one test sequence; ``runner(seq) -> (TrajectoryResult, extra)``."""
+    """One method scored on one test sequence; ``runner(seq) -> (TrajectoryResult, extra)``.
+    A runner with a ``many(seqs)`` attribute scores several sequences at once; ``batch`` names
+    the tasks scored together with this one (part of its cache key: the networks' batch changes
+    their float rounding)."""
 
     method: str
     key_parts: list
@@ -108,47 +110,90 @@ class EvalTask:
     name: str
     runner: object
     group: str
+    batch: tuple = ()
+
+
+LOCKSTEP_SEQUENCES = 8
+"""Test sequences of one method scored together (their network windows batched): fixed, not
+derived from the worker count, so that the numbers do not depend on it."""
+
+
+def lockstep_batches(tasks: list[EvalTask]) -> list[list[int]]:
+    """Task indices in scoring units: consecutive tasks of one method whose runner scores many
+    at once, in groups of at most :data:`LOCKSTEP_SEQUENCES`; every other task alone. Sets each
+    grouped task's ``batch``."""
+    units: list[list[int]] = []
+    open_unit: dict[int, list[int]] = {}  # id(runner) -> the unit being filled
+    for k, task in enumerate(tasks):
+        if getattr(task.runner, "many", None) is None:
+            units.append([k])
+            continue
+        unit = open_unit.get(id(task.runner))
+        if unit is None or len(unit) == LOCKSTEP_SEQUENCES:
+            unit = open_unit[id(task.runner)] = []
+            units.append(unit)
+        unit.append(k)
+    for unit in units:
+        if len(unit) > 1:
+            members = tuple(f"{tasks[k].ref.name}/{tasks[k].name}" for k in unit)
+            for k in unit:
+                tasks[k].batch = members
+    return units
 
 
 _FORKED: tuple | None = None
 """(harness, tasks) that forked scoring workers inherit (closures cannot be pickled)."""
 
 
-def _outcome_forked(k: int) -> tuple:
+def _outcomes_forked(unit: list[int]) -> list[tuple]:
     h, tasks = _FORKED
-    return h.outcome(tasks[k])
+    return h.outcomes([tasks[k] for k in unit])
 
 
 class SourceFactory:
     """A fresh EKF measurement source per sequence over one set of networks (a classifier
-    routing to experts, or one model), evaluated one window per update with ``inference``:
+    routing to experts, or one model): an ``eval.online.RoutedModels`` over models made once
+    per process (scoring workers are forked), on first use, with ``inference``:
 
-    * ``torch``: :class:`.pipeline.RoutedSource` / :class:`.pipeline.ModelSource`;
-    * ``onnx``: the online odometer's onnxruntime models (``eval.online.OnnxModels``, batch-1
-      graphs exported in memory), the same routing and covariances within float tolerance
+    * ``torch``: ``eval.online.TorchModels``, the operations of :class:`.pipeline.RoutedSource`
+      and :class:`.pipeline.ModelSource` (the same results to the bit);
+    * ``onnx``: ``eval.online.OnnxModels`` (batch-1 graphs exported in memory, dynamic-batch
+      ones for lockstep batches), the same routing and covariances within float tolerance
       (tests/test_online.py) at a fraction of torch's per-call cost for these small networks.
-      The sessions are made once per process (scoring workers are forked), on first use.
+
+    Sources from one factory share their models, so :func:`.pipeline.run_ekf_many` batches
+    their windows.
     """
 
     def __init__(self, inference: str, platforms: list[str], experts: dict, classifier=None, fixed_covs=None,
                  threads: int = 1):
+        from .online import RunModels
+
         self.inference, self.platforms, self.experts = inference, list(platforms), experts
         self.classifier, self.fixed_covs, self.threads = classifier, dict(fixed_covs or {}), threads
-        self._onnx: dict[int, object] = {}  # pid -> OnnxModels
+        self.run = RunModels(self.platforms, experts, classifier, self.fixed_covs, "benchmark")
+        self._models: dict[int, object] = {}  # pid -> TorchModels | OnnxModels
+        self._graphs = None  # the ONNX graphs, exported once in this process, before workers fork
+
+    def graphs(self):
+        """Batch-1 and dynamic-batch ONNX graphs of the networks (``eval.online.export_graphs``),
+        exported on first use; the forked scoring workers inherit them instead of exporting
+        their own."""
+        from .online import export_graphs
+
+        if self._graphs is None:
+            self._graphs = export_graphs(self.run)
+        return self._graphs
 
     def __call__(self):
-        if self.inference == "onnx":
-            from .online import OnnxModels, RoutedModels, RunModels
+        from .online import OnnxModels, RoutedModels, TorchModels
 
-            models = self._onnx.get(os.getpid())
-            if models is None:
-                run = RunModels(self.platforms, self.experts, self.classifier, self.fixed_covs, "benchmark")
-                models = self._onnx[os.getpid()] = OnnxModels.from_run(run, threads=self.threads)
-            return RoutedModels(models, self.platforms, self.fixed_covs)
-        if self.classifier is None:
-            (only,) = self.platforms
-            return ModelSource(self.experts[only], self.fixed_covs.get(only))
-        return RoutedSource(self.classifier, self.experts, self.platforms, self.fixed_covs)
+        models = self._models.get(os.getpid())
+        if models is None:
+            models = OnnxModels.from_graphs(self.run, self.graphs(), self.threads) if self.inference == "onnx" \
+                else TorchModels(self.run)
+            self._models[os.getpid()] = models
+        return RoutedModels(models, self.platforms, self.fixed_covs)
 
 
 def train_stage(cfg, d: Path, data: list[str], task: str, threads: int, progress: bool = False) -> dict:
@@ -394,20 +439,23 @@ class Harness:
             out.extend((ref, n) for n in (names[:cap] if cap else names))
         return out
 
-    def eval_key(self, method: str, key_parts: list, ref: DataRef, name: str) -> str:
-        return content_key("eval", method, key_parts, ref.key, name, to_dict(self.ekf_config), self.suite.rte_window_s,
-                           self.stage_threads, self.suite.experiments.inference,
-                           source_fingerprint(*STAGE_SOURCES["eval"]))
+    def eval_key(self, method: str, key_parts: list, ref: DataRef, name: str, batch: tuple = ()) -> str:
+        parts = [method, key_parts, ref.key, name, to_dict(self.ekf_config), self.suite.rte_window_s,
+                 self.stage_threads, self.suite.experiments.inference, source_fingerprint(*STAGE_SOURCES["eval"])]
+        return content_key("eval", *parts, *([{"lockstep": list(batch)}] if batch else []))
 
     def evaluate_all(self, tasks: list[EvalTask], workers: int = 1):
-        """``(task, outcome)`` for every task in order, ``outcome`` as :meth:`outcome` gives it;
-        tasks not in the cache are scored ``workers`` at a time in forked processes (each pinned
-        to :attr:`stage_threads`, as the scoring in this process is)."""
-        pending = [k for k, t in enumerate(tasks)
-                   if self.cache.done("eval", self.eval_key(t.method, t.key_parts, t.ref, t.name)) is None]
+        """``(task, outcome)`` for every task in order, ``outcome`` as :meth:`outcome` gives it.
+        Tasks are scored in the units of :func:`lockstep_batches`; units with a task not in the
+        cache are scored ``workers`` at a time in forked processes (each pinned to
+        :attr:`stage_threads`, as the scoring in this process is)."""
+        units = lockstep_batches(tasks)
+        pending = [u for u in units if any(
+            self.cache.done("eval", self.eval_key(tasks[k].method, tasks[k].key_parts, tasks[k].ref, tasks[k].name,
+                                                  tasks[k].batch)) is None for k in u)]
+        unit_of = {k: unit for unit in units for k in unit}
         if workers <= 1 or len(pending) <= 1:
-            for task in tasks:
-                yield task, self.outcome(task)
+            yield from self._in_order(tasks, unit_of, iter(()), set())
             return
         import multiprocessing
 
@@ -417,12 +465,21 @@ class Harness:
             # fork, not spawn: the runners are closures over the trained models; the children
             # only read them and write their own cache folders
             with multiprocessing.get_context("fork").Pool(min(workers, len(pending))) as pool:
-                scored = pool.imap(_outcome_forked, pending)  # in the order of ``pending``
-                waiting = set(pending)
-                for k, task in enumerate(tasks):
-                    yield task, next(scored) if k in waiting else self.outcome(task)
+                scored = pool.imap(_outcomes_forked, pending)  # in the order of ``pending``
+                yield from self._in_order(tasks, unit_of, scored, {id(u) for u in pending})
         finally:
             _FORKED = None
+
+    def _in_order(self, tasks, unit_of, scored, waiting: set):
+        """Yield ``(task, outcome)`` in task order: a unit's outcomes from ``scored`` (the
+        workers' answers, in unit order) when it is ``waiting``, else scored here (cached)."""
+        results: dict[int, tuple] = {}
+        for k, task in enumerate(tasks):
+            if k not in results:
+                unit = unit_of[k]
+                outs = next(scored) if id(unit) in waiting else self.outcomes([tasks[j] for j in unit])
+                results.update(zip(unit, outs))
+            yield task, results.pop(k)
 
     def outcome(self, task: EvalTask) -> tuple[str, object]:
         """``("row", row)`` or ``("note", why)``: one task scored (cached), a per-sequence failure
@@ -430,7 +487,7 @@ class Harness:
         must not cost the suite."""
         try:
             with pinned_runtime(self.stage_threads):
-                return "row", self.evaluate(task.method, task.key_parts, task.ref, task.name, task.runner)
+                return "row", self.evaluate(task)
         except XIONetSimError as exc:
             return "note", f"{task.method} on {task.ref.name}/{task.name}: {exc}"
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
@@ -438,19 +495,47 @@ class Harness:
                 raise
             return "note", f"{task.method} on {task.ref.name}/{task.name}: not scored ({type(exc).__name__}: {exc})"
 
-    def evaluate(self, method: str, key_parts: list, ref: DataRef, name: str, runner) -> dict:
-        """Score one method on one sequence (cached); ``runner(seq) -> (TrajectoryResult, extra)``."""
-        key = self.eval_key(method, key_parts, ref, name)
+    def outcomes(self, unit: list[EvalTask]) -> list[tuple[str, object]]:
+        """:meth:`outcome` of every task of a unit; a lockstep unit scores its sequences together
+        (``runner.many``), and if that fails, each alone, so that one bad sequence only costs
+        itself."""
+        if len(unit) == 1:
+            return [self.outcome(unit[0])]
+        keys = [self.eval_key(t.method, t.key_parts, t.ref, t.name, t.batch) for t in unit]
+        done = [self.cache.done("eval", key) for key in keys]
+        if all(d is not None for d in done):
+            return [("row", d) for d in done]
+        try:
+            with pinned_runtime(self.stage_threads):
+                seqs = [DatasetStore(t.ref.path).load(t.name) for t in unit]
+                t0 = time.perf_counter()
+                scored = unit[0].runner.many(seqs)
+                seconds = time.perf_counter() - t0
+                samples = sum(len(s.t) for s in seqs)
+                return [("row", d if d is not None else
+                         self._record(t, key, seq, traj, extra, seconds * len(seq.t) / samples))
+                        for t, key, d, seq, (traj, extra) in zip(unit, keys, done, seqs, scored)]
+        except (XIONetSimError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+            return [self.outcome(t) for t in unit]
+
+    def evaluate(self, task: EvalTask) -> dict:
+        """Score one method on one sequence (cached) with ``task.runner(seq)``."""
+        key = self.eval_key(task.method, task.key_parts, task.ref, task.name, task.batch)
         done = self.cache.done("eval", key)
         if done is not None:
             return done
-        seq = DatasetStore(ref.path).load(name)
+        seq = DatasetStore(task.ref.path).load(task.name)
         t0 = time.perf_counter()
-        traj, extra = runner(seq)
-        seconds = time.perf_counter() - t0
+        traj, extra = task.runner(seq)
+        return self._record(task, key, seq, traj, extra, time.perf_counter() - t0)
+
+    def _record(self, task: EvalTask, key: str, seq, traj: TrajectoryResult, extra: dict, seconds: float) -> dict:
+        """The cached row of one scored sequence (``seconds``: its scoring time; in a lockstep
+        unit, the unit's time shared by sample count)."""
         d = self.cache.fresh("eval", key)
-        row = {"method": method, "dataset": ref.name, "sequence": name, "platform": seq.platform,
-               "seconds": seconds, **score(traj, self.suite.rte_window_s), **extra}
+        row = {"method": task.method, "dataset": task.ref.name, "sequence": task.name, "platform": seq.platform,
+               "seconds": seconds, "duration_s": float(seq.t[-1] - seq.t[0]), "lockstep": len(task.batch) or 1,
+               **score(traj, self.suite.rte_window_s), **extra}
         step = max(1, len(traj.t) // 2000)
         np.savez_compressed(d / "trajectory.npz", t=traj.t[::step], p_est=traj.p_est[::step], p_gt=traj.p_gt[::step])
         row["trajectory"] = str((d / "trajectory.npz").relative_to(self.out))
@@ -704,27 +789,45 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             return single_runner(only)
         sources = SourceFactory(inference, platforms, {p: m.model for p, m in ex.items()}, classifier.model,
                                 {p: m.fixed_cov for p, m in ex.items() if m.fixed_cov is not None}, h.stage_threads)
+        if inference == "onnx":
+            sources.graphs()
 
-        def run(seq):
-            src = sources()
-            traj, res = run_ekf(seq, src, h.ekf_for(seq))
+        def extra_of(src, res, seq) -> dict:
             extra = _filter_extra(res)
             truth = plat_index.get(seq.platform)
             picks = [k for _, k, _ in src.decisions]
             extra["windows"] = len(picks)
             extra["correct"] = int(sum(k == truth for k in picks)) if truth is not None else None
             extra["mean_confidence"] = float(np.mean([c for _, _, c in src.decisions])) if picks else None
-            return traj, extra
+            return extra
+
+        def run(seq):
+            src = sources()
+            traj, res = run_ekf(seq, src, h.ekf_for(seq))
+            return traj, extra_of(src, res, seq)
+
+        def many(seqs):
+            srcs = [sources() for _ in seqs]
+            scored = run_ekf_many(seqs, srcs, [h.ekf_for(s) for s in seqs])
+            return [(traj, extra_of(src, res, seq)) for src, seq, (traj, res) in zip(srcs, seqs, scored)]
+        run.many = many
         return run
 
     def single_runner(tm: TrainedModel):
         only = platforms[0]
         sources = SourceFactory(inference, [only], {only: tm.model}, None,
                                 {} if tm.fixed_cov is None else {only: tm.fixed_cov}, h.stage_threads)
+        if inference == "onnx":
+            sources.graphs()
 
         def run(seq):
             traj, res = run_ekf(seq, sources(), h.ekf_for(seq))
             return traj, _filter_extra(res)
+
+        def many(seqs):
+            scored = run_ekf_many(seqs, [sources() for _ in seqs], [h.ekf_for(s) for s in seqs])
+            return [(traj, _filter_extra(res)) for traj, res in scored]
+        run.many = many
         return run
 
     def oracle_runner(target: str):

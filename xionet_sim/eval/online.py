@@ -163,6 +163,20 @@ class TorchModels:
         cov = out.get("cov")
         return out["disp"][0].double().numpy(), None if cov is None else cov[0].double().numpy()
 
+    def route_many(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Platform indices and confidences of a batch ``X [n, 6, W]`` (one call)."""
+        with torch.inference_mode():
+            probs = torch.softmax(self.classifier(torch.from_numpy(X)), dim=-1)
+            confidence, index = probs.max(dim=-1)
+        return index.numpy(), confidence.numpy()
+
+    def expert_many(self, k: int, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Expert ``k`` on a batch: displacements (n, 3), covariances (n, 3, 3) or None."""
+        with torch.inference_mode():
+            out = self.experts[k](torch.from_numpy(X))
+        cov = out.get("cov")
+        return out["disp"].double().numpy(), None if cov is None else cov.double().numpy()
+
 
 class OnnxModels:
     """The same models through onnxruntime (one intra-op thread by default), inputs and outputs
@@ -171,7 +185,7 @@ class OnnxModels:
     backend = "onnx"
 
     def __init__(self, platforms: list[str], experts: list, classifier=None, fixed_covs=None, threads: int = 1,
-                 origin: str = "", heads: list[bool] | None = None):
+                 origin: str = "", heads: list[bool] | None = None, dynamic=None):
         ort = _onnxruntime()
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(threads or 1)
@@ -182,6 +196,10 @@ class OnnxModels:
         def session(model):
             return ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
 
+        self._session = session
+        # batches: these graphs when their batch axis is dynamic, else ``dynamic()``'s
+        # (classifier, experts) graphs, made on the first batch; else one window at a time
+        self._dynamic_graphs, self._batch_sessions = dynamic, None
         self.platforms = list(platforms)
         self.fixed_covs = dict(fixed_covs or {})
         self.origin = origin
@@ -225,13 +243,41 @@ class OnnxModels:
         return cls(platforms, experts, None if clf is None else str(path / clf), fixed, threads, f"ONNX export {path}",
                    heads)
 
+    @property
+    def batch_sessions(self) -> tuple | None:
+        """``(classifier, experts)`` sessions that take any batch size, or None (see __init__)."""
+        if self._batch_sessions is None:
+            dims = [s.get_inputs()[0].shape[0] for s in self.experts]
+            if not any(d == 1 for d in dims):
+                self._batch_sessions = (self.classifier, self.experts)
+            elif self._dynamic_graphs is not None:
+                clf, experts = self._dynamic_graphs()
+                self._batch_sessions = (None if clf is None else self._session(clf),
+                                        [self._session(e) for e in experts])
+            else:
+                self._batch_sessions = ()
+        return self._batch_sessions or None
+
     @classmethod
     def from_run(cls, run: RunModels, threads: int = 1) -> OnnxModels:
-        """Export ``run`` in memory (batch 1) and load it (no files written)."""
+        """Export ``run`` in memory (batch 1; dynamic-batch graphs on the first batch) and load it
+        (no files written)."""
         clf, experts = _export_bytes(run, batch=1)
         heads = covariance_heads(run)
+
+        def dynamic():
+            clf, experts = _export_bytes(run)
+            return clf, [experts[p] for p in run.platforms]
+
         return cls(run.platforms, [experts[p] for p in run.platforms], clf, run.fixed_covs, threads, run.origin,
-                   [heads[p] for p in run.platforms])
+                   [heads[p] for p in run.platforms], dynamic)
+
+    @classmethod
+    def from_graphs(cls, run: RunModels, graphs: dict, threads: int = 1) -> OnnxModels:
+        """Load the graphs of :func:`export_graphs` (``run`` gives the platforms and covariances)."""
+        one, dyn = graphs["batch1"], graphs["dynamic"]
+        return cls(run.platforms, [one[1][p] for p in run.platforms], one[0], run.fixed_covs, threads, run.origin,
+                   [graphs["heads"][p] for p in run.platforms], lambda: (dyn[0], [dyn[1][p] for p in run.platforms]))
 
     def load(self, x: np.ndarray) -> None:
         self._x[0] = x
@@ -247,6 +293,34 @@ class OnnxModels:
     def expert(self, k: int) -> tuple[np.ndarray, np.ndarray | None]:
         self.experts[k].run_with_iobinding(self._bindings[k])
         return self._disp[0].astype(float), self._cov[0].astype(float) if self.heads[k] else None
+
+    def route_many(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Platform indices and confidences of a batch ``X [n, 6, W]``."""
+        sessions = self.batch_sessions
+        if sessions is None:
+            picks = []
+            for x in X:
+                self.load(x)
+                picks.append(self.route())
+            return np.array([k for k, _ in picks]), np.array([c for _, c in picks])
+        z = sessions[0].run(["logits"], {"x": X})[0]
+        e = np.exp(z - z.max(axis=1, keepdims=True))
+        probs = e / e.sum(axis=1, keepdims=True)
+        index = np.argmax(probs, axis=1)
+        return index, probs[np.arange(len(z)), index]
+
+    def expert_many(self, k: int, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Expert ``k`` on a batch: displacements (n, 3), covariances (n, 3, 3) or None."""
+        sessions = self.batch_sessions
+        if sessions is None:
+            outs = []
+            for x in X:
+                self.load(x)
+                outs.append(self.expert(k))
+            disp, cov = np.stack([d for d, _ in outs]), np.stack([c for _, c in outs]) if self.heads[k] else None
+            return disp, cov
+        disp, cov = sessions[1][k].run(["disp", "cov"], {"x": X})
+        return disp.astype(float), cov.astype(float) if self.heads[k] else None
 
 
 def onnxruntime_available() -> bool:
@@ -315,6 +389,13 @@ def _export_bytes(run: RunModels, batch: int | None = None) -> tuple[bytes | Non
     clf = None if run.classifier is None else one(run.classifier, ["logits"])
     experts = {p: one(_ExpertOutputs(m) if heads[p] else _DispOnly(m), ["disp", "cov"]) for p, m in run.experts.items()}
     return clf, experts
+
+
+def export_graphs(run: RunModels) -> dict:
+    """``run``'s networks as in-memory ONNX graphs: ``batch1`` (one window per call, the
+    odometer's) and ``dynamic`` (any batch, for lockstep scoring), each ``(classifier or None,
+    {platform: expert})``, and ``heads`` (whether each expert has a covariance head)."""
+    return {"batch1": _export_bytes(run, batch=1), "dynamic": _export_bytes(run), "heads": covariance_heads(run)}
 
 
 class _DispOnly(torch.nn.Module):
@@ -387,6 +468,35 @@ class RoutedModels:
             raise ModelError(f"expert '{name}' has no covariance head and no fixed covariance was calibrated for it")
         self.seconds += time.perf_counter() - t0
         return disp, cov
+
+    def measure_many(self, windows: list[tuple[RoutedModels, np.ndarray, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Windows of several streams through these networks as one batch: ``windows`` holds
+        ``(source, x, i)``, ``source`` the stream's own RoutedModels over the same models, which
+        records the stream's decisions; one ``(disp, cov)`` per window, in order."""
+        t0 = time.perf_counter()
+        m = self.models
+        X = np.ascontiguousarray(np.stack([x for _, x, _ in windows]), dtype=np.float32)
+        if m.classifier is not None:
+            ks, confidences = m.route_many(X)
+            for (src, _, i), k, confidence in zip(windows, ks, confidences):
+                src.decisions.append((i, int(k), float(confidence)))
+        else:
+            ks = np.zeros(len(X), dtype=int)
+        out: list = [None] * len(X)
+        for k in np.unique(ks):
+            rows = np.flatnonzero(ks == k)
+            disp, cov = m.expert_many(int(k), X[rows])
+            name = self.platforms[k]
+            if cov is None:
+                fixed = self.fixed_covs.get(name)
+                if fixed is None:
+                    raise ModelError(f"expert '{name}' has no covariance head and no fixed covariance was calibrated "
+                                     "for it")
+                cov = np.broadcast_to(fixed, (len(rows), 3, 3))
+            for r, q in enumerate(rows):
+                out[q] = (disp[r], cov[r])
+        self.seconds += time.perf_counter() - t0
+        return out
 
 
 # ------------------------------------------------------------------------------ the odometer

@@ -24,7 +24,7 @@ from ..data import windows
 from ..data.sequence import ImuSequence
 from ..errors import BenchmarkError
 from ..filter.ekf import EkfConfig
-from ..filter.runner import FilterResult, GroundTruthSource, InitialState, run_filter
+from ..filter.runner import FilterJob, FilterResult, GroundTruthSource, InitialState, run_filter, run_filters
 from ..models.classifier import Router
 
 
@@ -200,10 +200,35 @@ def run_ekf(seq: ImuSequence, source, config: EkfConfig | None = None, static_bi
     setup = ekf_setup(seq, config, static_bias, target)
     part = setup.part
     result = run_filter(part.t, part.gyro, part.accel, source, setup.config, setup.init)
+    return _trajectory(seq, setup, result, target), result
+
+
+def _trajectory(seq: ImuSequence, setup: EkfSetup, result: FilterResult, target: str) -> TrajectoryResult:
+    part = setup.part
     p_ref = part.gt_p if target == "imu" else part.target_p
-    traj = TrajectoryResult(seq.name, part.t, np.asarray(result.p), p_ref, part.valid,
+    return TrajectoryResult(seq.name, part.t, np.asarray(result.p), p_ref, part.valid,
                             {"stats": result.stats, "static_start": setup.static_start})
-    return traj, result
+
+
+def run_ekf_many(seqs: list[ImuSequence], sources: list, configs: list[EkfConfig | None],
+                 static_bias: bool = True) -> list[tuple[TrajectoryResult, FilterResult]]:
+    """:func:`run_ekf` on several sequences at once (``filter.runner.run_filters``): when the
+    sources share one set of networks (``eval.online.RoutedModels`` over the same models) each
+    round of updates runs them on one batch of windows, else each source measures its own.
+    A sequence's result equals its :func:`run_ekf` run up to the networks' float rounding at
+    another batch size."""
+    setups = [ekf_setup(seq, config, static_bias) for seq, config in zip(seqs, configs, strict=True)]
+    jobs = [FilterJob(s.part.t, s.part.gyro, s.part.accel, src, s.config, s.init) for s, src in zip(setups, sources)]
+    shared = getattr(sources[0], "models", None) if sources else None
+    if shared is not None and hasattr(sources[0], "measure_many") and all(
+            getattr(src, "models", None) is shared for src in sources):
+        def measure_many(asks):
+            return sources[0].measure_many([(sources[k], ask.x, ask.i) for k, ask in asks])
+    else:
+        def measure_many(asks):
+            return [sources[k].measure(ask.x, ask.i, ask.j) for k, ask in asks]
+    results = run_filters(jobs, measure_many)
+    return [(_trajectory(seq, setup, res, "target"), res) for seq, setup, res in zip(seqs, setups, results)]
 
 
 ORACLE_NOISE_M = 0.01

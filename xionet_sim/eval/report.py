@@ -272,12 +272,21 @@ def method_models(results: dict, method: str) -> list[str]:
 
 
 def model_columns(results: dict, methods: list[str]) -> dict:
-    """Parameters, FLOPs per window, training time and optimiser steps of each method's models.
+    """Parameters, FLOPs per window, training time and optimiser steps of each method's models,
+    and how fast the method scored its test sequences through the EKF (seconds of IMU per
+    second of wall time, one scoring worker, sequences in lockstep units; ``—`` for results
+    that predate it).
 
     A routed method (X-IONet) counts the parameters of its classifier and all experts, the FLOPs
     of the classifier plus the costliest expert (one expert runs per window), the sum of their
     training times, and lists each model's steps."""
     models = results.get("models", {})
+    speed: dict[str, list[float]] = {}
+    for r in first_seed_rows(results):
+        if r.get("group") == "main" and r.get("duration_s") and r.get("seconds"):
+            acc = speed.setdefault(r["method"], [0.0, 0.0])
+            acc[0] += r["duration_s"]
+            acc[1] += r["seconds"]
     cells = {}
     for x in methods:
         ms = [models[label] for label in method_models(results, x) if label in models]
@@ -294,8 +303,10 @@ def model_columns(results: dict, methods: list[str]) -> dict:
             "—" if per_window is None else f"{per_window / 1e6:.2f}",
             f"{sum(m.get('seconds', 0.0) for m in ms):.0f}",
             "—" if None in steps else " / ".join(str(k) for k in steps),
+            f"{speed[x][0] / speed[x][1]:.0f}x" if x in speed else "—",
         ]
-    return {"columns": ["parameters", "MFLOPs / window", "training (s)", "steps"], "cells": cells}
+    return {"columns": ["parameters", "MFLOPs / window", "training (s)", "steps", "scoring (x real time)"],
+            "cells": cells}
 
 
 def _steps(model: dict) -> int | None:

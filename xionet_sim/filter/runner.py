@@ -235,22 +235,78 @@ def run_filter(t, gyro, accel, source: MeasurementSource | None, config: EkfConf
                init: InitialState | None = None) -> FilterResult:
     """Propagate with every IMU sample and update from ``source`` (``None``: propagation only,
     covariance included)."""
-    config = config or EkfConfig()
-    t, gyro, accel = _check_inputs(t, gyro, accel)
-    if init is None:
-        raise FilterError("run_filter: an InitialState is required (from_ground_truth or static_start)")
-    n, k0 = t.shape[0], int(init.index)
-    m = n - k0
-    buf = _Buffers(m, config, source is not None)
-    buf.t, buf.dt = t, np.diff(t)
-    buf.gyro, buf.accel = (np.ascontiguousarray(x) for x in held_inputs(gyro, accel, config.input_hold))
-    buf.gyro_w, buf.accel_w = np.ascontiguousarray(gyro), np.ascontiguousarray(accel)
-    loop = block_loop(config, init, source, buf)
+    loop, m = _offline_loop(t, gyro, accel, source, config, init, "run_filter")
     while loop.a < m - 1 and not loop.stopped:
         b = loop.schedule.next_end(loop.a, m - 1)
         loop.block(b, last=b == m - 1)
     loop.close()
     return loop.result(m)
+
+
+def _offline_loop(t, gyro, accel, source, config: EkfConfig | None, init: InitialState | None, who: str):
+    """The block loop over a whole recorded stream, and its number of filtered samples."""
+    config = config or EkfConfig()
+    t, gyro, accel = _check_inputs(t, gyro, accel)
+    if init is None:
+        raise FilterError(f"{who}: an InitialState is required (from_ground_truth or static_start)")
+    m = t.shape[0] - int(init.index)
+    buf = _Buffers(m, config, source is not None)
+    buf.t, buf.dt = t, np.diff(t)
+    buf.gyro, buf.accel = (np.ascontiguousarray(x) for x in held_inputs(gyro, accel, config.input_hold))
+    buf.gyro_w, buf.accel_w = np.ascontiguousarray(gyro), np.ascontiguousarray(accel)
+    return block_loop(config, init, source, buf), m
+
+
+@dataclass
+class FilterJob:
+    """One stream for :func:`run_filters`: samples, settings, start and the source asked for its
+    measurements (kept per stream: a source may record what it decided)."""
+
+    t: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    source: object
+    config: EkfConfig | None = None
+    init: InitialState | None = None
+
+
+def run_filters(jobs: list[FilterJob], measure_many) -> list[FilterResult]:
+    """:func:`run_filter` on several independent streams in lockstep, so that their networks
+    run on a batch of windows instead of one window per call (what makes scoring many
+    sequences fast on a CPU): every stream runs to its next measurement, then
+    ``measure_many(asks)`` answers them together, ``asks`` a list of ``(job index, Ask)`` and
+    the answer one ``(disp, cov)`` or None per ask, in order. Each stream's operations are
+    those of :func:`run_filter`; only the network's batch differs, so a stream's trajectory
+    equals its own :func:`run_filter` run up to the network's float rounding at another batch
+    size."""
+    loops, sizes = [], []
+    for n, job in enumerate(jobs):
+        loop, m = _offline_loop(job.t, job.gyro, job.accel, job.source, job.config, job.init, f"run_filters: job {n}")
+        loops.append(loop)
+        sizes.append(m)
+    active = [k for k, loop in enumerate(loops) if loop.a < sizes[k] - 1]
+    while active:
+        asks = []
+        for k in active:
+            loop, m = loops[k], sizes[k]
+            while loop.a < m - 1 and not loop.stopped:
+                b = loop.schedule.next_end(loop.a, m - 1)
+                ask = loop.start(b, last=b == m - 1)
+                if ask is not None:
+                    asks.append((k, ask))
+                    break
+        if asks:
+            answers = measure_many(asks)
+            if len(answers) != len(asks):
+                raise FilterError(f"run_filters: measure_many answered {len(answers)} of {len(asks)} asks")
+            for (k, ask), out in zip(asks, answers):
+                loops[k].complete(ask, out)
+        active = [k for k in active if loops[k].a < sizes[k] - 1 and not loops[k].stopped]
+    results = []
+    for loop, m in zip(loops, sizes):
+        loop.close()
+        results.append(loop.result(m))
+    return results
 
 
 class _Buffers:
@@ -303,6 +359,20 @@ def _add_diagonal(cov, value: float):
 
 def _measure(source, uses_frame, x, R_yaw, i, j):
     return source.measure(x, i, j, R_yaw=R_yaw) if uses_frame else source.measure(x, i, j)
+
+
+@dataclass
+class Ask:
+    """A block's request for a measurement: the network window ``x`` (None for a source that
+    does not use it) of samples ``[i, j)`` with its frame ``R_yaw``; ``b`` and ``plan`` are the
+    loop's own bookkeeping."""
+
+    x: np.ndarray | None
+    R_yaw: np.ndarray
+    i: int
+    j: int
+    b: int
+    plan: tuple[int, int, int]
 
 
 def held_inputs(gyro: np.ndarray, accel: np.ndarray, hold: str = "midpoint") -> tuple[np.ndarray, np.ndarray]:
@@ -400,7 +470,7 @@ class _NumpyLoop:
         self.schedule = Schedule(c, source is not None)
         self.uses_frame = bool(getattr(source, "uses_frame", False))
         self.uses_window = bool(getattr(source, "uses_window", True))
-        self.a, self.blk, self.stopped = 0, 0, False
+        self.a, self.blk, self.stopped, self.last = 0, 0, False, False
         self._store(0)
         buf.var_blocks[0] = ekf.variances()
         ekf.clone(0)
@@ -412,11 +482,21 @@ class _NumpyLoop:
         buf.bg_all[local], buf.ba_all[local] = ekf.b_g, ekf.b_a
 
     def block(self, b: int, last: bool = False) -> None:
-        ekf, buf, c, k0, a = self.ekf, self.buf, self.ekf.config, self.k0, self.a
+        """Propagate to ``b``, clone, measure (asking the source now) and update."""
+        ask = self.start(b, last)
+        if ask is not None:
+            self.complete(ask, _measure(self.source, self.uses_frame, ask.x, ask.R_yaw, ask.i, ask.j))
+
+    def start(self, b: int, last: bool = False) -> Ask | None:
+        """The block up to its measurement: the :class:`Ask` to answer with :meth:`complete`,
+        or None when the block has none (then it is finished). Lets :func:`run_filters` ask
+        the measurements of several filters at once."""
+        ekf, buf, k0, a = self.ekf, self.buf, self.k0, self.a
         Rs, vs, ps = ekf.propagate(buf.gyro[k0 + a:k0 + b], buf.accel[k0 + a:k0 + b], buf.dt[k0 + a:k0 + b])
         buf.R_all[a + 1:b + 1], buf.v_all[a + 1:b + 1], buf.p_all[a + 1:b + 1] = Rs, vs, ps
         buf.bg_all[a + 1:b + 1], buf.ba_all[a + 1:b + 1] = ekf.b_g, ekf.b_a
         slot, i, _ = self.schedule.at(b)
+        self.last = last
         if slot >= 0:
             ekf.clone(b)
             if i >= 0:
@@ -424,23 +504,33 @@ class _NumpyLoop:
                     x, R_yaw = network_frame(buf.gyro_w[k0 + i:k0 + b], buf.accel_w[k0 + i:k0 + b], buf.R_all[i:b])
                 else:
                     x, R_yaw = None, heading_frame(buf.R_all[i])
-                out = _measure(self.source, self.uses_frame, x, R_yaw, k0 + i, k0 + b)
-                if out is None:
-                    ekf.stats.skipped += 1
-                else:
-                    z, cov = out
-                    ungated = self.sup.ungated(b)
-                    if c.meas_cov_add > 0.0:
-                        cov = _add_diagonal(cov, c.meas_cov_add)
-                    res = ekf.update(i, b, z, cov, ungated=ungated)
-                    buf.log.add(k0 + i, k0 + b, z, cov, res)
-                    if res.status == ACCEPTED:
-                        ekf.stats.ungated += ungated
-                        self._store(b)
-                    self.sup.after_update(b, ekf.stats.forced)
+                return Ask(x, R_yaw, k0 + i, k0 + b, b, (slot, i, -1))
+        self._end(b)
+        return None
+
+    def complete(self, ask: Ask, out) -> None:
+        """Fuse the source's answer ``out`` to ``ask`` (None: skipped) and finish the block."""
+        ekf, c, b, i = self.ekf, self.ekf.config, ask.b, ask.plan[1]
+        if out is None:
+            ekf.stats.skipped += 1
+        else:
+            z, cov = out
+            ungated = self.sup.ungated(b)
+            if c.meas_cov_add > 0.0:
+                cov = _add_diagonal(cov, c.meas_cov_add)
+            res = ekf.update(i, b, z, cov, ungated=ungated)
+            self.buf.log.add(self.k0 + i, self.k0 + b, z, cov, res)
+            if res.status == ACCEPTED:
+                ekf.stats.ungated += ungated
+                self._store(b)
+            self.sup.after_update(b, ekf.stats.forced)
+        self._end(b)
+
+    def _end(self, b: int) -> None:
+        """The block's variances and divergence check."""
         self.blk += 1
-        buf.var_blocks[self.blk] = self.ekf.variances()
-        if self.sup.diverged(b, force=last):
+        self.buf.var_blocks[self.blk] = self.ekf.variances()
+        if self.sup.diverged(b, force=self.last):
             self.stopped = True
             return
         self.a = b
@@ -486,7 +576,6 @@ class _KernelLoop(_NumpyLoop):
         self.pending, self.ungated_pending, self.pending_b = self.no_pending, False, 0
         self.gate_chi2 = kernels.NO_GATE if c.gate_chi2 is None else float(c.gate_chi2)
         self.cov_add = float(c.meas_cov_add)
-        self.measure_fn = getattr(source, "measure", None)
 
     def _bufs(self) -> tuple:
         """``(inputs, track, log)`` as the kernels take them (looked up per call: the online
@@ -495,7 +584,7 @@ class _KernelLoop(_NumpyLoop):
         return ((buf.gyro, buf.accel, buf.gyro_w, buf.accel_w, buf.dt),
                 (buf.R_all, buf.v_all, buf.p_all, buf.bg_all, buf.ba_all, buf.var_blocks), (log.values, log.code))
 
-    def block(self, b: int, last: bool = False) -> None:
+    def start(self, b: int, last: bool = False) -> Ask | None:
         ekf, k0, a = self.ekf, self.k0, self.a
         counters, sup, pending = ekf.counters, self.sup, self.pending
         self.blk += 1
@@ -514,9 +603,19 @@ class _KernelLoop(_NumpyLoop):
                 ekf.stats.ungated += 1
             sup.after_update(self.pending_b, int(counters[N_FORCED]))
         self.pending = self.no_pending
+        self.last = last
         if measure:
-            self._measure(x if self.uses_window else None, R_yaw, b, (slot, i, si))
-        if sup.diverged(b, force=last and self.pending[0] < 0):
+            return Ask(x if self.uses_window else None, R_yaw, k0 + i, k0 + b, b, (slot, i, si))
+        self._end(b)
+        return None
+
+    def complete(self, ask: Ask, out) -> None:
+        self._take(out, ask.b, ask.plan)
+        self._end(ask.b)
+
+    def _end(self, b: int) -> None:
+        """The divergence check (the measurement waits for the next block, unless ``eager``)."""
+        if self.sup.diverged(b, force=self.last and self.pending[0] < 0):
             if self.pending[0] >= 0:  # logged but never fused: not part of the record
                 self.buf.log.n = self.pending[0]
                 self.pending = self.no_pending
@@ -524,14 +623,12 @@ class _KernelLoop(_NumpyLoop):
             return
         self.a = b
         if self.eager and self.pending[0] >= 0:
-            self._fuse_pending(final=last)
+            self._fuse_pending(final=self.last)
 
-    def _measure(self, x, R_yaw, b: int, plan: tuple[int, int, int]) -> None:
-        """Ask the source for the window ``[i, b)`` (``plan``: :meth:`Schedule.at`'s answer at
-        ``b``); a well-shaped answer waits to be fused."""
+    def _take(self, out, b: int, plan: tuple[int, int, int]) -> None:
+        """The source's answer to the window ``[i, b)`` (``plan``: :meth:`Schedule.at`'s answer
+        at ``b``); a well-shaped answer waits to be fused."""
         (slot, i, si), k0, log, ekf = plan, self.k0, self.buf.log, self.ekf
-        fn = self.measure_fn
-        out = fn(x, k0 + i, k0 + b, R_yaw=R_yaw) if self.uses_frame else fn(x, k0 + i, k0 + b)
         if out is None:
             ekf.stats.skipped += 1
             return
