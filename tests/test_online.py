@@ -268,3 +268,36 @@ def test_sequences_in_lockstep_share_network_batches_and_keep_their_results(runs
     for (_, ref), (_, res) in zip(alone, plain):
         if backend == "torch":
             _assert_same_result(res, ref)
+
+
+def test_cli_run_all_scores_a_store_in_lockstep_and_reports_what_it_skips(runs, seq, tmp_path, routed_offline,
+                                                                           capsys):
+    """``run --all``: one TUM file per sequence, each the single-sequence trajectory (within the
+    batch's float rounding); a sequence without ground truth starts still; one that cannot
+    start is named and skipped, the others still written, exit 1."""
+    from evo.tools.file_interface import read_tum_trajectory_file
+
+    from xionet_sim.data.store import DatasetStore
+
+    store = DatasetStore(tmp_path / "store", create=True)
+    store.add(seq.replace(name="first"), "test")
+    store.add(tumbling_sequence(n=1010, seed=8, name="walk 2"), "test")
+    nogt = tumbling_sequence(n=700, seed=9, name="no_gt")
+    store.add(nogt.replace(gt_p=None, gt_q=None), "test")
+    out = tmp_path / "tum"
+    assert main(["run", "--model", str(runs["bench"]), "--input", str(store.root), "--all", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "3 sequence(s)" in printed and "x real time" in printed and "start static" in printed
+    assert sorted(p.name for p in out.iterdir()) == ["first.txt", "no_gt.txt", "walk_2.txt"]
+    traj = read_tum_trajectory_file(str(out / "first.txt"))
+    offline = routed_offline[1]
+    np.testing.assert_allclose(traj.timestamps, offline.t, atol=1e-9)
+    np.testing.assert_allclose(traj.positions_xyz, offline.p, atol=1e-5, rtol=0)
+    store.add(tumbling_sequence(n=150, seed=10, name="short").replace(gt_p=None, gt_q=None), "test")
+    assert main(["run", "--model", str(runs["bench"]), "--input", str(store.root), "--all",
+                 "--out", str(tmp_path / "tum2")]) == 1
+    printed = capsys.readouterr().out
+    assert "skipped short:" in printed and "too short for a static start" in printed
+    assert len(list((tmp_path / "tum2").iterdir())) == 3
+    assert main(["run", "--model", str(runs["bench"]), "--input", str(store.root), "--all", "--sequence", "first",
+                 "--out", str(tmp_path / "x")]) == 2

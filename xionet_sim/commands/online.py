@@ -15,6 +15,9 @@ def register(subparsers) -> None:
     p.add_argument("--input", required=True, type=Path,
                    help="a sequence file (.h5), a dataset store, or a dataset in a layout 'data info' reads")
     p.add_argument("--sequence", help="which sequence of a store or dataset (default: its first)")
+    p.add_argument("--all", action="store_true",
+                   help="every sequence of the store or dataset, scored together (their network windows batched: "
+                        "several times faster than one by one); --out is then a folder of <sequence>.txt files")
     p.add_argument("--out", required=True, type=Path, help="TUM trajectory file to write (t x y z qx qy qz qw)")
     p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
                    help="network runtime (auto: onnx for an ONNX export, else torch)")
@@ -30,6 +33,27 @@ def register(subparsers) -> None:
     e.add_argument("--batch", type=int, help="fix the batch size (1: the odometer's, a smaller and faster graph); "
                                             "default: a dynamic batch axis")
     e.set_defaults(func=export_handler)
+
+
+def read_inputs(path: Path) -> tuple[list, list[str]]:
+    """Every sequence of a sequence file, a store, or a dataset layout the readers know, and a
+    note for each item skipped (a dataset reader's failures: one bad recording never aborts)."""
+    from ..data import formats
+    from ..data.store import DatasetStore, read_sequence
+    from ..errors import StoreError
+
+    if not path.exists():
+        raise StoreError(f"{path}: no such file or folder")
+    if DatasetStore.is_store(path):
+        store = DatasetStore(path)
+        return [store.load(n) for n in store.names()], []
+    fmt = formats.detect_format(path)
+    if path.is_file() and path.suffix in (".h5", ".hdf5") and fmt is None:
+        return [read_sequence(path)], []
+    result = formats.read_dataset(formats.get_format(fmt), path) if fmt else None
+    if result is None:
+        return [read_input(path)], []  # its error names the layouts
+    return result.sequences, [f"{s.path}: {s.reason}" for s in result.failed]
 
 
 def read_input(path: Path, name: str | None = None):
@@ -83,6 +107,10 @@ def run_handler(args) -> int:
 
     if args.backend == "auto":
         args.backend = "onnx" if (args.model / MANIFEST).is_file() else "torch"
+    if args.all:
+        if args.sequence:
+            raise ConfigError("--all scores every sequence: leave out --sequence")
+        return run_all(args)
     seq = read_input(args.input, args.sequence)
     has_gt = seq.target_p is not None and seq.gt_q is not None
     if args.init == "ground-truth" and not has_gt:
@@ -111,6 +139,81 @@ def run_handler(args) -> int:
         print(f"  filter diverged at {result.stats.diverged_at_s:.1f} s: {result.stats.diverged}")
     print(f"  {seconds:.2f} s wall ({duration / max(seconds, 1e-9):.1f}x real time); wrote {n} poses to {args.out}")
     return 0
+
+
+def _start(seq, config, init_mode: str):
+    """The filter's start on ``seq`` as ``run`` does it: the benchmark's ground-truth start where
+    the sequence has ground truth (unless ``static``), else a still first second."""
+    from ..errors import ConfigError
+    from ..eval.pipeline import ekf_setup
+    from ..filter.runner import STATIC_SAMPLES, InitialState
+
+    has_gt = seq.target_p is not None and seq.gt_q is not None
+    if init_mode == "ground-truth" and not has_gt:
+        raise ConfigError(f"sequence '{seq.name}': --init ground-truth, but it has no ground-truth pose")
+    if has_gt and init_mode != "static":
+        setup = ekf_setup(seq, config)
+        return setup.part, setup.config, setup.init, "ground truth"
+    if len(seq.t) < STATIC_SAMPLES + 2:
+        raise ConfigError(f"sequence '{seq.name}': {len(seq.t)} samples, too short for a static start")
+    return seq, config, InitialState.static_start(seq.accel, seq.gyro), "static"
+
+
+def run_all(args) -> int:
+    """``run --all``: every sequence through the same networks in lockstep
+    (``filter.runner.run_filters``; each round of updates runs the networks on one batch),
+    a TUM file per sequence in ``--out``; a sequence that cannot start is reported and skipped.
+    Exit 0 when every sequence was written, 1 when some were skipped."""
+    from ..errors import StoreError, XIONetSimError
+    from ..eval.online import RoutedModels, load_models
+    from ..eval.pipeline import ekf_config_for
+    from ..filter.runner import FilterJob, run_filters
+
+    seqs, notes = read_inputs(args.input)
+    base = load_models(args.model, args.backend, args.threads)
+    jobs, kept = [], []
+    for seq in seqs:
+        try:
+            part, config, init, how = _start(seq, ekf_config_for(seq), args.init)
+        except XIONetSimError as exc:
+            notes.append(f"{seq.name}: {exc}")
+            continue
+        src = RoutedModels(base.models, base.platforms, base.fixed_covs)
+        jobs.append(FilterJob(part.t, part.gyro, part.accel, src, config, init))
+        kept.append((part, how, src))
+    if not jobs:
+        raise StoreError(f"{args.input}: no sequence could be scored" + (f" ({notes[0]})" if notes else ""))
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    sources = [src for _, _, src in kept]
+    results = run_filters(jobs, lambda asks: sources[0].measure_many([(sources[k], a.x, a.i) for k, a in asks]))
+    seconds = time.perf_counter() - t0
+    total = 0.0
+    for (part, how, src), res in zip(kept, results):
+        out = args.out / f"{_safe_name(part.name)}.txt"
+        n = write_tum(out, res.t, res.p, res.q)
+        duration = float(part.t[-1] - part.t[0])
+        total += duration
+        routed = ""
+        if src.decisions:
+            counts = {p: sum(k == i for _, k, _ in src.decisions) for i, p in enumerate(src.platforms)}
+            routed = "; routed " + ", ".join(f"{p} {c}" for p, c in counts.items())
+        end = f"; diverged at {res.stats.diverged_at_s:.1f} s" if res.stats.diverged else ""
+        print(f"{part.name}: {duration:.1f} s, {res.stats.accepted}/{len(res.updates.i)} updates accepted, "
+              f"start {how}{routed}{end}; {n} poses -> {out}")
+    for note in notes:
+        print(f"skipped {note}")
+    print(f"{len(results)} sequence(s), {total:.0f} s of IMU in {seconds:.1f} s wall "
+          f"({total / max(seconds, 1e-9):.1f}x real time), backend {args.backend}"
+          + (f"; {len(notes)} skipped" if notes else ""))
+    return 1 if notes else 0
+
+
+def _safe_name(name: str) -> str:
+    """A sequence name as a file name (path separators and odd characters replaced)."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "sequence"
 
 
 def export_handler(args) -> int:
