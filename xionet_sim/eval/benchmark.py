@@ -175,10 +175,15 @@ class SourceFactory:
         self._models: dict[int, object] = {}  # pid -> TorchModels | OnnxModels
         self._graphs = None  # the ONNX graphs, exported once in this process, before workers fork
 
+    def prepare(self) -> None:
+        """Export the ONNX graphs now (the harness calls it before forking its scoring workers,
+        which then inherit them instead of exporting their own)."""
+        if self.inference == "onnx":
+            self.graphs()
+
     def graphs(self):
         """Batch-1 and dynamic-batch ONNX graphs of the networks (``eval.online.export_graphs``),
-        exported on first use; the forked scoring workers inherit them instead of exporting
-        their own."""
+        exported on first use."""
         from .online import export_graphs
 
         if self._graphs is None:
@@ -454,6 +459,8 @@ class Harness:
             self.cache.done("eval", self.eval_key(tasks[k].method, tasks[k].key_parts, tasks[k].ref, tasks[k].name,
                                                   tasks[k].batch)) is None for k in u)]
         unit_of = {k: unit for unit in units for k in unit}
+        for prepare in {id(p): p for u in pending if (p := getattr(tasks[u[0]].runner, "prepare", None))}.values():
+            prepare()
         if workers <= 1 or len(pending) <= 1:
             yield from self._in_order(tasks, unit_of, iter(()), set())
             return
@@ -789,8 +796,6 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             return single_runner(only)
         sources = SourceFactory(inference, platforms, {p: m.model for p, m in ex.items()}, classifier.model,
                                 {p: m.fixed_cov for p, m in ex.items() if m.fixed_cov is not None}, h.stage_threads)
-        if inference == "onnx":
-            sources.graphs()
 
         def extra_of(src, res, seq) -> dict:
             extra = _filter_extra(res)
@@ -810,15 +815,13 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             srcs = [sources() for _ in seqs]
             scored = run_ekf_many(seqs, srcs, [h.ekf_for(s) for s in seqs])
             return [(traj, extra_of(src, res, seq)) for src, seq, (traj, res) in zip(srcs, seqs, scored)]
-        run.many = many
+        run.many, run.prepare = many, sources.prepare
         return run
 
     def single_runner(tm: TrainedModel):
         only = platforms[0]
         sources = SourceFactory(inference, [only], {only: tm.model}, None,
                                 {} if tm.fixed_cov is None else {only: tm.fixed_cov}, h.stage_threads)
-        if inference == "onnx":
-            sources.graphs()
 
         def run(seq):
             traj, res = run_ekf(seq, sources(), h.ekf_for(seq))
@@ -827,7 +830,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         def many(seqs):
             scored = run_ekf_many(seqs, [sources() for _ in seqs], [h.ekf_for(s) for s in seqs])
             return [(traj, _filter_extra(res)) for traj, res in scored]
-        run.many = many
+        run.many, run.prepare = many, sources.prepare
         return run
 
     def oracle_runner(target: str):
