@@ -27,6 +27,7 @@ from ..config import from_dict, to_dict
 from ..data.store import DatasetStore
 from ..errors import BenchmarkError, XIONetSimError
 from ..filter.ekf import EkfConfig
+from ..filter.runner import warm_kernels
 from ..models.classifier import Router
 from . import metrics
 from .cache import StageCache, content_key, source_fingerprint
@@ -459,6 +460,8 @@ class Harness:
             self.cache.done("eval", self.eval_key(tasks[k].method, tasks[k].key_parts, tasks[k].ref, tasks[k].name,
                                                   tasks[k].batch)) is None for k in u)]
         unit_of = {k: unit for unit in units for k in unit}
+        if pending:  # what every worker would otherwise load (or compile) for itself
+            warm_kernels()
         for prepare in {id(p): p for u in pending if (p := getattr(tasks[u[0]].runner, "prepare", None))}.values():
             prepare()
         if workers <= 1 or len(pending) <= 1:

@@ -972,3 +972,22 @@ __all__ = [
     "dead_reckoning",
     "run_filter",
 ]
+
+
+class _ZeroWindowed:
+    """A measurement that asks for the network window and says nothing (for :func:`warm_kernels`)."""
+
+    def measure(self, x, i, j):
+        return np.zeros(3), np.eye(3)
+
+
+def warm_kernels() -> None:
+    """Run the filter once on a short synthetic stream, so that its compiled kernels (and the
+    network-window kernel) are loaded in this process: forked workers then inherit them instead
+    of each compiling or loading its own, which a first scored sequence would otherwise pay for
+    (tens of seconds in a fresh checkout, where numba's cache is empty)."""
+    from . import synthetic
+
+    tr = synthetic.random_walk(3.0, seed=0)
+    run_filter(tr.t, tr.gyro, tr.accel, _ZeroWindowed(), EkfConfig(),
+               InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v))
