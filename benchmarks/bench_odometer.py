@@ -179,11 +179,6 @@ def main(argv=None) -> int:
     return 0
 
 
-def batched(sources):
-    """``run_filters``' ``measure_many`` over per-walk sources that share their models."""
-    return lambda asks: sources[0].measure_many([(sources[k], ask.x, ask.i) for k, ask in asks])
-
-
 def lockstep(args, config: EkfConfig) -> None:
     """``--streams`` walks one at a time (one window per network call) and in lockstep (one
     batch per round of updates), per preset, backend and update rate: real-time factors (IMU
@@ -217,7 +212,7 @@ def lockstep(args, config: EkfConfig) -> None:
                     sources[0].decisions.clear()
                     jobs = [FilterJob(tr.t, g, a, src, cfg, init) for (tr, g, a, init), src in zip(walks, sources)]
                     c0 = time.process_time()
-                    together = run_filters(jobs, batched(sources))
+                    together = run_filters(jobs, online.RoutedModels.together(sources))
                     c_lock = time.process_time() - c0
                     err = max(float(np.nanmax(np.abs(x.p - y.p))) for x, y in zip(alone, together))
                     print(f"{preset:7s} {backend:8s} {200 / every:5.0f}Hz {total / c_alone:9.1f}x {total / c_lock:8.1f}x "

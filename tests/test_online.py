@@ -301,3 +301,19 @@ def test_cli_run_all_scores_a_store_in_lockstep_and_reports_what_it_skips(runs, 
     assert len(list((tmp_path / "tum2").iterdir())) == 3
     assert main(["run", "--model", str(runs["bench"]), "--input", str(store.root), "--all", "--sequence", "first",
                  "--out", str(tmp_path / "x")]) == 2
+
+
+def test_run_filters_without_a_batch_answer_is_run_filter_to_the_bit(seq):
+    """With no ``measure_many`` each stream's own source answers, frame-using sources included
+    (``uses_frame``: they get ``R_yaw``): every result is its run_filter's, bit for bit."""
+    from xionet_sim.filter.runner import FilterJob, run_filters
+
+    init = InitialState.from_ground_truth(seq.t, seq.gt_p, seq.gt_q)
+
+    def sources():
+        return [GroundTruthSource(seq.gt_p, noise_sigma=0.01, seed=1, q=seq.gt_q, frame=f) for f in ("true", "filter")]
+
+    alone = [run_filter(seq.t, seq.gyro, seq.accel, s, None, init) for s in sources()]
+    together = run_filters([FilterJob(seq.t, seq.gyro, seq.accel, s, None, init) for s in sources()])
+    for a, b in zip(alone, together, strict=True):
+        _assert_same_result(b, a)

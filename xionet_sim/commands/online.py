@@ -35,29 +35,9 @@ def register(subparsers) -> None:
     e.set_defaults(func=export_handler)
 
 
-def read_inputs(path: Path) -> tuple[list, list[str]]:
-    """Every sequence of a sequence file, a store, or a dataset layout the readers know, and a
-    note for each item skipped (a dataset reader's failures: one bad recording never aborts)."""
-    from ..data import formats
-    from ..data.store import DatasetStore, read_sequence
-    from ..errors import StoreError
-
-    if not path.exists():
-        raise StoreError(f"{path}: no such file or folder")
-    if DatasetStore.is_store(path):
-        store = DatasetStore(path)
-        return [store.load(n) for n in store.names()], []
-    fmt = formats.detect_format(path)
-    if path.is_file() and path.suffix in (".h5", ".hdf5") and fmt is None:
-        return [read_sequence(path)], []
-    result = formats.read_dataset(formats.get_format(fmt), path) if fmt else None
-    if result is None:
-        return [read_input(path)], []  # its error names the layouts
-    return result.sequences, [f"{s.path}: {s.reason}" for s in result.failed]
-
-
-def read_input(path: Path, name: str | None = None):
-    """One sequence from a sequence file, a store, or a dataset layout the readers know."""
+def _open_input(path: Path):
+    """What ``path`` holds, for :func:`read_input` and :func:`read_inputs`: ``("store", store)``,
+    ``("file", sequence)`` or ``("dataset", DatasetRead)`` (a layout the readers know)."""
     from ..data import formats
     from ..data.store import DatasetStore, read_sequence
     from ..errors import ConfigError, StoreError
@@ -65,25 +45,46 @@ def read_input(path: Path, name: str | None = None):
     if not path.exists():
         raise StoreError(f"{path}: no such file or folder")
     if DatasetStore.is_store(path):
-        store = DatasetStore(path)
-        names = store.names()
+        return "store", DatasetStore(path)
+    fmt = formats.detect_format(path)
+    if path.is_file() and path.suffix in (".h5", ".hdf5") and fmt is None:
+        return "file", read_sequence(path)
+    if fmt is None:
+        raise ConfigError(f"{path}: not a store, a sequence file or a known dataset layout ({', '.join(formats.names())})")
+    return "dataset", formats.read_dataset(formats.get_format(fmt), path)
+
+
+def read_inputs(path: Path) -> tuple[list, list[str]]:
+    """Every sequence of a sequence file, a store, or a dataset layout the readers know, and a
+    note for each item skipped (a dataset reader's failures: one bad recording never aborts)."""
+    kind, found = _open_input(path)
+    if kind == "store":
+        return [found.load(n) for n in found.names()], []
+    if kind == "file":
+        return [found], []
+    return found.sequences, [f"{s.path}: {s.reason}" for s in found.failed]
+
+
+def read_input(path: Path, name: str | None = None):
+    """One sequence from a sequence file, a store, or a dataset layout the readers know."""
+    from ..errors import ConfigError, StoreError
+
+    kind, found = _open_input(path)
+    if kind == "file":
+        return found
+    if kind == "store":
+        names = found.names()
         if not names:
             raise StoreError(f"{path}: the store holds no sequences")
         if name is not None and name not in names:
             raise ConfigError(f"{path}: no sequence '{name}' (option --sequence); it holds {', '.join(names[:10])}")
-        return store.load(name or names[0])
-    fmt = formats.detect_format(path)
-    if path.is_file() and path.suffix in (".h5", ".hdf5") and fmt is None:
-        return read_sequence(path)
-    if fmt is None:
-        raise ConfigError(f"{path}: not a store, a sequence file or a known dataset layout ({', '.join(formats.names())})")
-    result = formats.read_dataset(formats.get_format(fmt), path)
-    seqs = {s.name: s for s in result.sequences}
+        return found.load(name or names[0])
+    seqs = {s.name: s for s in found.sequences}
     if not seqs:
-        raise StoreError(f"{path}: no readable sequence ({result.summary()})")
+        raise StoreError(f"{path}: no readable sequence ({found.summary()})")
     if name is not None and name not in seqs:
         raise ConfigError(f"{path}: no sequence '{name}' (option --sequence); it holds {', '.join(sorted(seqs)[:10])}")
-    return seqs[name] if name else result.sequences[0]
+    return seqs[name] if name else found.sequences[0]
 
 
 def write_tum(path: Path, t, p, q_wxyz) -> int:
@@ -112,12 +113,10 @@ def run_handler(args) -> int:
             raise ConfigError("--all scores every sequence: leave out --sequence")
         return run_all(args)
     seq = read_input(args.input, args.sequence)
-    has_gt = seq.target_p is not None and seq.gt_q is not None
-    if args.init == "ground-truth" and not has_gt:
-        raise ConfigError(f"{args.input}: --init ground-truth, but sequence '{seq.name}' has no ground-truth pose")
+    from_gt = _ground_truth_start(seq, args.init, args.input)
     config = ekf_config_for(seq)
     odo = Odometer.from_run(args.model, backend=args.backend, config=config, threads=args.threads)
-    if has_gt and args.init != "static":
+    if from_gt:
         setup = ekf_setup(seq, config)  # the benchmark's start: its trajectory is the offline pipeline's
         seq = setup.part
         odo.start(setup.init, setup.config)
@@ -141,17 +140,25 @@ def run_handler(args) -> int:
     return 0
 
 
-def _start(seq, config, init_mode: str):
-    """The filter's start on ``seq`` as ``run`` does it: the benchmark's ground-truth start where
-    the sequence has ground truth (unless ``static``), else a still first second."""
+def _ground_truth_start(seq, init_mode: str, where) -> bool:
+    """Whether ``run`` starts ``seq`` from ground truth (``--init``: ``auto`` where it has a
+    ground-truth pose, ``ground-truth`` insists on one, ``static`` never)."""
+    from ..errors import ConfigError
+
+    has_gt = seq.target_p is not None and seq.gt_q is not None
+    if init_mode == "ground-truth" and not has_gt:
+        raise ConfigError(f"{where}: --init ground-truth, but sequence '{seq.name}' has no ground-truth pose")
+    return has_gt and init_mode != "static"
+
+
+def _start(seq, config, init_mode: str, where):
+    """The filter's start on ``seq`` as ``run --all`` does it: the benchmark's ground-truth start
+    (:func:`_ground_truth_start`), else a still first second."""
     from ..errors import ConfigError
     from ..eval.pipeline import ekf_setup
     from ..filter.runner import STATIC_SAMPLES, InitialState
 
-    has_gt = seq.target_p is not None and seq.gt_q is not None
-    if init_mode == "ground-truth" and not has_gt:
-        raise ConfigError(f"sequence '{seq.name}': --init ground-truth, but it has no ground-truth pose")
-    if has_gt and init_mode != "static":
+    if _ground_truth_start(seq, init_mode, where):
         setup = ekf_setup(seq, config)
         return setup.part, setup.config, setup.init, "ground truth"
     if len(seq.t) < STATIC_SAMPLES + 2:
@@ -174,7 +181,7 @@ def run_all(args) -> int:
     jobs, kept = [], []
     for seq in seqs:
         try:
-            part, config, init, how = _start(seq, ekf_config_for(seq), args.init)
+            part, config, init, how = _start(seq, ekf_config_for(seq), args.init, args.input)
         except XIONetSimError as exc:
             notes.append(f"{seq.name}: {exc}")
             continue
@@ -185,8 +192,7 @@ def run_all(args) -> int:
         raise StoreError(f"{args.input}: no sequence could be scored" + (f" ({notes[0]})" if notes else ""))
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sources = [src for _, _, src in kept]
-    results = run_filters(jobs, lambda asks: sources[0].measure_many([(sources[k], a.x, a.i) for k, a in asks]))
+    results = run_filters(jobs, RoutedModels.together([src for _, _, src in kept]))
     seconds = time.perf_counter() - t0
     total = 0.0
     for (part, how, src), res in zip(kept, results):

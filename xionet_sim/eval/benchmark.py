@@ -170,9 +170,8 @@ class SourceFactory:
                  threads: int = 1):
         from .online import RunModels
 
-        self.inference, self.platforms, self.experts = inference, list(platforms), experts
-        self.classifier, self.fixed_covs, self.threads = classifier, dict(fixed_covs or {}), threads
-        self.run = RunModels(self.platforms, experts, classifier, self.fixed_covs, "benchmark")
+        self.inference, self.threads = inference, threads
+        self.run = RunModels(list(platforms), experts, classifier, dict(fixed_covs or {}), "benchmark")
         self._models: dict[int, object] = {}  # pid -> TorchModels | OnnxModels
         self._graphs = None  # the ONNX graphs, exported once in this process, before workers fork
 
@@ -199,7 +198,7 @@ class SourceFactory:
             models = OnnxModels.from_graphs(self.run, self.graphs(), self.threads) if self.inference == "onnx" \
                 else TorchModels(self.run)
             self._models[os.getpid()] = models
-        return RoutedModels(models, self.platforms, self.fixed_covs)
+        return RoutedModels(models, self.run.platforms, self.run.fixed_covs)
 
 
 def train_stage(cfg, d: Path, data: list[str], task: str, threads: int, progress: bool = False) -> dict:

@@ -469,6 +469,15 @@ class RoutedModels:
         self.seconds += time.perf_counter() - t0
         return disp, cov
 
+    @staticmethod
+    def together(sources: list[RoutedModels]):
+        """``filter.runner.run_filters``' ``measure_many`` for per-stream sources over one set of
+        models: each round's windows as one batch (:meth:`measure_many`); None when the sources
+        do not share their models (each then measures its own)."""
+        if not sources or not all(isinstance(s, RoutedModels) and s.models is sources[0].models for s in sources):
+            return None
+        return lambda asks: sources[0].measure_many([(sources[k], ask.x, ask.i) for k, ask in asks])
+
     def measure_many(self, windows: list[tuple[RoutedModels, np.ndarray, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
         """Windows of several streams through these networks as one batch: ``windows`` holds
         ``(source, x, i)``, ``source`` the stream's own RoutedModels over the same models, which

@@ -219,15 +219,8 @@ def run_ekf_many(seqs: list[ImuSequence], sources: list, configs: list[EkfConfig
     another batch size."""
     setups = [ekf_setup(seq, config, static_bias) for seq, config in zip(seqs, configs, strict=True)]
     jobs = [FilterJob(s.part.t, s.part.gyro, s.part.accel, src, s.config, s.init) for s, src in zip(setups, sources)]
-    shared = getattr(sources[0], "models", None) if sources else None
-    if shared is not None and hasattr(sources[0], "measure_many") and all(
-            getattr(src, "models", None) is shared for src in sources):
-        def measure_many(asks):
-            return sources[0].measure_many([(sources[k], ask.x, ask.i) for k, ask in asks])
-    else:
-        def measure_many(asks):
-            return [sources[k].measure(ask.x, ask.i, ask.j) for k, ask in asks]
-    results = run_filters(jobs, measure_many)
+    together = getattr(sources[0], "together", None) if sources else None
+    results = run_filters(jobs, together(sources) if together else None)
     return [(_trajectory(seq, setup, res, "target"), res) for seq, setup, res in zip(seqs, setups, results)]
 
 

@@ -270,12 +270,13 @@ class FilterJob:
     init: InitialState | None = None
 
 
-def run_filters(jobs: list[FilterJob], measure_many) -> list[FilterResult]:
+def run_filters(jobs: list[FilterJob], measure_many=None) -> list[FilterResult]:
     """:func:`run_filter` on several independent streams in lockstep, so that their networks
     run on a batch of windows instead of one window per call (what makes scoring many
     sequences fast on a CPU): every stream runs to its next measurement, then
     ``measure_many(asks)`` answers them together, ``asks`` a list of ``(job index, Ask)`` and
-    the answer one ``(disp, cov)`` or None per ask, in order. Each stream's operations are
+    the answer one ``(disp, cov)`` or None per ask, in order (None: each job's source answers
+    its own, as in :func:`run_filter`). Each stream's operations are
     those of :func:`run_filter`; only the network's batch differs, so a stream's trajectory
     equals its own :func:`run_filter` run up to the network's float rounding at another batch
     size."""
@@ -284,6 +285,9 @@ def run_filters(jobs: list[FilterJob], measure_many) -> list[FilterResult]:
         loop, m = _offline_loop(job.t, job.gyro, job.accel, job.source, job.config, job.init, f"run_filters: job {n}")
         loops.append(loop)
         sizes.append(m)
+    if measure_many is None:
+        def measure_many(asks):
+            return [_measure(loops[k].source, loops[k].uses_frame, a.x, a.R_yaw, a.i, a.j) for k, a in asks]
     active = [k for k, loop in enumerate(loops) if loop.a < sizes[k] - 1]
     while active:
         asks = []
@@ -957,23 +961,6 @@ class GroundTruthSource:
         return disp + noise, self.cov.copy()
 
 
-__all__ = [
-    "ACCEPTED",
-    "GATED",
-    "INVALID",
-    "Estimate",
-    "FilterResult",
-    "GroundTruthSource",
-    "InitialState",
-    "MeasurementSource",
-    "OnlineFilter",
-    "Strapdown",
-    "UpdateLog",
-    "dead_reckoning",
-    "run_filter",
-]
-
-
 class _ZeroWindowed:
     """A measurement that asks for the network window and says nothing (for :func:`warm_kernels`)."""
 
@@ -991,3 +978,25 @@ def warm_kernels() -> None:
     tr = synthetic.random_walk(3.0, seed=0)
     run_filter(tr.t, tr.gyro, tr.accel, _ZeroWindowed(), EkfConfig(),
                InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v))
+
+
+__all__ = [
+    "ACCEPTED",
+    "GATED",
+    "INVALID",
+    "Ask",
+    "Estimate",
+    "FilterJob",
+    "FilterResult",
+    "GroundTruthSource",
+    "InitialState",
+    "MeasurementSource",
+    "OnlineFilter",
+    "Strapdown",
+    "UpdateLog",
+    "dead_reckoning",
+    "run_filter",
+    "run_filters",
+    "warm_kernels",
+]
+
