@@ -21,8 +21,9 @@ On a shared machine the CPU-time factor is the better estimate of one free core.
 ``lockstep``: ``--streams`` walks (other seeds) scored at once, as the suites score their test
 sequences (``filter.runner.run_filters`` through ``eval.pipeline.run_ekf_many``: each round of
 updates runs the networks on one batch of windows), against the same walks one after the other
-with one window per call, in the same run, at the EKF's default 20 Hz updates and at the
-suites' 10 Hz; checked within 1e-3 m of the one-at-a-time trajectories.
+with one window per call, in the same run, at the EKF's default 20 Hz updates, at the
+suites' 10 Hz and at 5 Hz (``run --update-hz 5``); checked within 1e-3 m of the one-at-a-time
+trajectories.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_odometer.py [--seconds 20] [--presets cpu paper] [--streams 8]
 """
@@ -201,7 +202,7 @@ def lockstep(args, config: EkfConfig) -> None:
                 if backend == "onnx" and not online.onnxruntime_available():
                     continue
                 models = online.load_models(path, backend, threads=1).models
-                for every in (10, 20):
+                for every in (10, 20, 40):
                     cfg = dataclasses.replace(config, update_every=every)
                     c0 = time.process_time()
                     alone = [run_filter(tr.t, g, a, online.RoutedModels(models, PLATFORMS), cfg, init)

@@ -224,6 +224,33 @@ def test_cli_run_writes_tum_that_evo_reads(runs, seq, tmp_path, routed_offline, 
         np.testing.assert_allclose(q_evo, q, atol=max(tol, 1e-8), rtol=0)
 
 
+def test_cli_run_at_another_update_rate_is_the_offline_pipeline_at_that_rate(runs, seq, tmp_path, capsys):
+    """``run --update-hz 5``: the offline pipeline with ``update_every`` 40 (a quarter of the
+    default's updates); a rate that is not a whole number of clone steps is refused, exit 2."""
+    import dataclasses
+
+    from evo.tools.file_interface import read_tum_trajectory_file
+
+    from xionet_sim.data.store import write_sequence
+
+    path = tmp_path / "seq.h5"
+    write_sequence(path, seq)
+    run = online.load_run(runs["bench"])
+    src = RoutedSource(run.classifier, run.experts, run.platforms)
+    ref = run_ekf(seq, src, dataclasses.replace(ekf_config_for(seq), update_every=40))[1]
+    default = run_ekf(seq, RoutedSource(run.classifier, run.experts, run.platforms), ekf_config_for(seq))[1]
+    assert 3 * len(ref.updates.i) < len(default.updates.i)
+    tum = tmp_path / "5hz.txt"
+    assert main(["run", "--model", str(runs["bench"]), "--input", str(path), "--out", str(tum), "--backend", "torch",
+                 "--update-hz", "5"]) == 0
+    assert f"{len(ref.updates.i)} updates" in capsys.readouterr().out
+    np.testing.assert_allclose(read_tum_trajectory_file(str(tum)).positions_xyz, ref.p, atol=1e-8, rtol=0)
+    assert main(["run", "--model", str(runs["bench"]), "--input", str(path), "--out", str(tmp_path / "x.txt"),
+                 "--update-hz", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "--update-hz" in err and "3 Hz" in err and not (tmp_path / "x.txt").exists()
+
+
 def test_cli_errors_are_one_line(runs, tmp_path, capsys):
     assert main(["run", "--model", str(tmp_path), "--input", str(tmp_path / "nope.h5"),
                  "--out", str(tmp_path / "t.txt")]) == 2

@@ -25,6 +25,10 @@ def register(subparsers) -> None:
                    help="filter start: from ground truth as the benchmark does (auto: when the sequence has it), "
                         "or from a still first second")
     p.add_argument("--threads", type=int, default=1, help="intra-op threads of the network backend (default 1)")
+    p.add_argument("--update-hz", type=float,
+                   help="EKF updates (network windows) per second (default: the filter's, 20; the suites "
+                        "use 10). The networks cost most of the time: 5 Hz runs about twice as fast "
+                        "as 10 Hz, for a few per cent of ATE (README, Speed)")
     p.set_defaults(func=run_handler)
 
     e = subparsers.add_parser("export", help="export a run's classifier and experts to ONNX")
@@ -104,7 +108,7 @@ def write_tum(path: Path, t, p, q_wxyz) -> int:
 def run_handler(args) -> int:
     from ..errors import ConfigError
     from ..eval.online import MANIFEST, Odometer
-    from ..eval.pipeline import ekf_config_for, ekf_setup
+    from ..eval.pipeline import ekf_setup
 
     if args.backend == "auto":
         args.backend = "onnx" if (args.model / MANIFEST).is_file() else "torch"
@@ -114,7 +118,7 @@ def run_handler(args) -> int:
         return run_all(args)
     seq = read_input(args.input, args.sequence)
     from_gt = _ground_truth_start(seq, args.init, args.input)
-    config = ekf_config_for(seq)
+    config = _config(seq, args.update_hz)
     odo = Odometer.from_run(args.model, backend=args.backend, config=config, threads=args.threads)
     if from_gt:
         setup = ekf_setup(seq, config)  # the benchmark's start: its trajectory is the offline pipeline's
@@ -130,7 +134,8 @@ def run_handler(args) -> int:
     n = write_tum(args.out, result.t, result.p, result.q)
     duration = float(seq.t[-1] - seq.t[0])
     print(f"{seq.name}: {len(seq.t)} samples ({duration:.1f} s), {len(result.updates.i)} updates "
-          f"({result.stats.accepted} accepted), start: {how}, backend {args.backend}")
+          f"({result.stats.accepted} accepted, {seq.rate_hz / config.update_every:g} Hz), start: {how}, "
+          f"backend {args.backend}")
     if odo.decisions:
         counts = {p: sum(k == i for _, k, _ in odo.decisions) for i, p in enumerate(odo.platforms)}
         print("  routed windows: " + ", ".join(f"{p} {c}" for p, c in counts.items()))
@@ -138,6 +143,27 @@ def run_handler(args) -> int:
         print(f"  filter diverged at {result.stats.diverged_at_s:.1f} s: {result.stats.diverged}")
     print(f"  {seconds:.2f} s wall ({duration / max(seconds, 1e-9):.1f}x real time); wrote {n} poses to {args.out}")
     return 0
+
+
+def _config(seq, update_hz: float | None):
+    """The EKF settings ``run`` uses on ``seq``: the benchmark's (``ekf_config_for``), at
+    ``--update-hz`` updates per second when given (a whole number of the filter's clone steps)."""
+    import dataclasses
+
+    from ..errors import ConfigError
+    from ..eval.pipeline import ekf_config_for
+
+    config = ekf_config_for(seq)
+    if update_hz is None:
+        return config
+    every = seq.rate_hz / update_hz if update_hz > 0 else 0.0
+    steps = round(every / config.clone_every) if every > 0 else 0
+    if steps < 1 or abs(steps * config.clone_every - every) > 1e-6 * every:
+        rates = ", ".join(f"{seq.rate_hz / (k * config.clone_every):g}" for k in (1, 2, 4, 5, 10, 20))
+        raise ConfigError(f"--update-hz: {update_hz:g} Hz is not a whole number of the filter's clone steps "
+                          f"({config.clone_every} samples at {seq.rate_hz:g} Hz) in sequence '{seq.name}'; "
+                          f"use e.g. {rates}")
+    return dataclasses.replace(config, update_every=steps * config.clone_every)
 
 
 def _ground_truth_start(seq, init_mode: str, where) -> bool:
@@ -173,7 +199,6 @@ def run_all(args) -> int:
     Exit 0 when every sequence was written, 1 when some were skipped."""
     from ..errors import StoreError, XIONetSimError
     from ..eval.online import RoutedModels, load_models
-    from ..eval.pipeline import ekf_config_for
     from ..filter.runner import FilterJob, run_filters
 
     seqs, notes = read_inputs(args.input)
@@ -181,7 +206,7 @@ def run_all(args) -> int:
     jobs, kept = [], []
     for seq in seqs:
         try:
-            part, config, init, how = _start(seq, ekf_config_for(seq), args.init, args.input)
+            part, config, init, how = _start(seq, _config(seq, args.update_hz), args.init, args.input)
         except XIONetSimError as exc:
             notes.append(f"{seq.name}: {exc}")
             continue
@@ -205,7 +230,8 @@ def run_all(args) -> int:
             counts = {p: sum(k == i for _, k, _ in src.decisions) for i, p in enumerate(src.platforms)}
             routed = "; routed " + ", ".join(f"{p} {c}" for p, c in counts.items())
         end = f"; diverged at {res.stats.diverged_at_s:.1f} s" if res.stats.diverged else ""
-        print(f"{part.name}: {duration:.1f} s, {res.stats.accepted}/{len(res.updates.i)} updates accepted, "
+        print(f"{part.name}: {duration:.1f} s, {res.stats.accepted}/{len(res.updates.i)} updates accepted "
+              f"({part.rate_hz / res.config.update_every:g} Hz), "
               f"start {how}{routed}{end}; {n} poses -> {out}")
     for note in notes:
         print(f"skipped {note}")

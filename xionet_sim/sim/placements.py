@@ -36,10 +36,14 @@ class ArmPose:
 
 NATURAL_ARM = ArmPose()
 RUNNING_ARM = ArmPose(shoulder_flex=-0.1, shoulder_abd=0.1, elbow=1.5, swing=1.0, elbow_swing=1.0)
-RUNNING_PHONE_ARM = dataclasses.replace(RUNNING_ARM, swing=0.6, elbow_swing=0.6)
-"""The arm that holds a phone while running pumps less than the free arm (an assumption: the
-runner keeps the phone steady; with the free arm's full swing the hand's |accel| would peak at
-the stride frequency, whereas a held phone's peaks at the step frequency, DESIGN.md)."""
+RUNNING_PHONE_ARM = dataclasses.replace(RUNNING_ARM, elbow_swing=0.6)
+"""The arm that holds a phone while running: the shoulder pumps like the free arm's, the elbow
+less (the fist with the phone stays nearer the chest). 0.6 of the free arm's swing at both
+joints (the runner keeping the phone steady, an earlier assumption) left the phone too quiet
+against real running-in-hand recordings, held-out (issue 15: |gyro| p95 -33 %) and shared
+(|gyro| p95 -34 %, |accel| p5 -51 %: a pumping fist is never in free fall); the full elbow pump
+moved the |accel| peak of some 20 s stretches to the stride frequency (1.4 Hz), where real
+recordings peak at the step frequency (2.7-2.9 Hz)."""
 
 
 def _axes(x, y, z) -> np.ndarray:
@@ -131,12 +135,15 @@ PLACEMENTS: dict[str, Placement] = {
                   arm=ArmPose(shoulder_flex=0.15, shoulder_abd=0.08, elbow=0.35, swing=1.7, elbow_swing=1.2)),
         Placement("front_pocket", "front_pocket", _FRONT_POCKET_R, wobble_rot_rad=0.03, wobble_pos_m=0.003,
                   wobble_hz=2.5, gait_rock_rad=(0.1, 0.05), ring_gain=0.6),
+        # the gluteal pocket tips with hip flexion (about +-0.35 rad when walking) more than the
+        # pelvis does: 0.2 rad left |gyro| p95 25-34 % below real back-pocket recordings
         Placement("back_pocket", "back_pocket", _BACK_POCKET_R, wobble_rot_rad=0.03, wobble_pos_m=0.003,
-                  wobble_hz=2.5, gait_rock_rad=(0.2, 0.06), ring_gain=0.23),
+                  wobble_hz=2.5, gait_rock_rad=(0.3, 0.06), ring_gain=0.23),
         Placement("bag", "torso_back", _BAG_R, wobble_rot_rad=0.05, wobble_pos_m=0.006, wobble_hz=2.0,
                   gait_rock_rad=(0.04, 0.04), ring_gain=0.2),
+        # the fist nods at each foot strike about the compliant wrist (gait_rock x term)
         Placement("running_hand", "hand", _RUN_GRIP_R, wobble_rot_rad=0.05, wobble_pos_m=0.003, wobble_hz=2.5,
-                  gait_rock_rad=(0.3, 0.12), arm=RUNNING_PHONE_ARM, running=True),
+                  gait_rock_rad=(0.3, 0.2), arm=RUNNING_PHONE_ARM, running=True),
         Placement("running_pocket", "front_pocket", _FRONT_POCKET_R, wobble_rot_rad=0.04, wobble_pos_m=0.004,
                   wobble_hz=3.0, gait_rock_rad=(0.12, 0.06), ring_gain=0.6, running=True),
     )
