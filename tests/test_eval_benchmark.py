@@ -60,8 +60,9 @@ def test_report_written_with_every_piece(tiny_run):
     md = (out / "results.md").read_text()
     assert "## Main table" in md and "X-IONet" in md and "Metric definitions" in md
     assert "## Oracle ladder" in md and "the largest step is rung" in md and "## EKF update counts" in md
-    oracle = [r for r in results["rows"] if r["method"] == LADDER[0]]
-    assert oracle and all(r["ekf"]["accepted"] > 0 and not r["ekf"]["diverged"] for r in oracle)
+    for rung in LADDER[:3]:  # (a0), (a1) and (a) on every simulated test sequence
+        oracle = [r for r in results["rows"] if r["method"] == rung]
+        assert oracle and all(r["ekf"]["accepted"] > 0 and not r["ekf"]["diverged"] for r in oracle), rung
 
 
 def test_rerun_uses_cache_and_gives_same_numbers(tiny_run):

@@ -160,19 +160,23 @@ def _rung(method, dataset, ate):
 
 
 def test_ladder_names_the_rung_that_adds_the_most_error(tmp_path):
-    """Simulated data has the error-free rung (a0) below (a): a large (a0)->(a) step blames the
-    IMU's errors, not the filter; real data starts at (a), which then blames filter and sensor."""
-    from xionet_sim.eval.report import LADDER, LADDER_CAUSE, ladder, worst_step
+    """Simulated data has the error-free rung (a0) and the gyro-bias-free rung (a1) below (a): a
+    large (a1)->(a) step blames the gyro bias, (a0)->(a) without (a1) the IMU's errors, never the
+    filter; real data starts at (a), which then blames filter and sensor together."""
+    from xionet_sim.eval.report import LADDER, RUNG_A, RUNG_A0, RUNG_A1, ladder, worst_step
 
-    rows = [_rung(LADDER[0], "sim", 0.1), _rung(LADDER[1], "sim", 1.5), _rung(LADDER[2], "sim", 1.9),
-            _rung(LADDER[1], "real", 2.0), _rung(LADDER[2], "real", 2.2)]
+    B = LADDER[3]
+    rows = [_rung(RUNG_A0, "sim", 0.1), _rung(RUNG_A1, "sim", 0.5), _rung(RUNG_A, "sim", 1.9), _rung(B, "sim", 2.0),
+            _rung(RUNG_A0, "old", 0.1), _rung(RUNG_A, "old", 1.5), _rung(B, "old", 1.9),
+            _rung(RUNG_A, "real", 2.0), _rung(B, "real", 2.2)]
     lad = ladder(rows)
-    assert [r["rung"] for r in lad["sim"]] == [1, 2, 3] and [r["rung"] for r in lad["real"]] == [2, 3]
-    w, step = worst_step(lad["sim"])
-    assert w["method"] == LADDER[1] and step == pytest.approx(1.4) and "IMU's errors" in LADDER_CAUSE[2]
+    assert [r["rung"] for r in lad["sim"]] == [1, 2, 3, 4] and [r["rung"] for r in lad["real"]] == [3, 4]
+    w, step, below = worst_step(lad["sim"])
+    assert w["method"] == RUNG_A and below["method"] == RUNG_A1 and step == pytest.approx(1.4)
     results = _fake_results(tmp_path)
     md = render_markdown({**results, "rows": [{**results["rows"][0], **r, "group": "ladder"} for r in rows]})
-    assert "sim: the largest step is rung '(a) EKF + true IMU displacement' (+1.40 m ATE): the IMU's errors" in md
+    assert "sim: the largest step is rung '(a) EKF + true IMU displacement' (+1.40 m ATE): the gyro bias" in md
+    assert "old: the largest step is rung '(a) EKF + true IMU displacement' (+1.40 m ATE): the IMU's errors" in md
     assert "real: the largest step is rung '(a) EKF + true IMU displacement' (+2.00 m ATE): the filter on its own IMU" in md
 
 

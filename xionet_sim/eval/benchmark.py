@@ -42,7 +42,7 @@ from .pipeline import (
     run_network_only,
     run_oracle,
 )
-from .report import LADDER
+from .report import LADDER, RUNG_A, RUNG_A0, RUNG_A1
 from .suite import ModelSpec, Suite
 
 QUADRUPED_ROBOTS = ("go2", "anymal")
@@ -855,6 +855,15 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             return traj, _filter_extra(res)
         return run
 
+    def bias_free_oracle_runner(seq):
+        """Rung (a1): rung (a) with the simulated gyro bias subtracted from the gyro, every other
+        error kept: what the bias alone costs the filter (its vertical part is unobservable)."""
+        bias = seq.extras.get("gt_gyro_bias")
+        if bias is None:
+            raise BenchmarkError(f"{seq.name}: no simulated gyro bias (extras 'gt_gyro_bias') to remove")
+        traj, res = run_oracle(seq.replace(gyro=seq.gyro - bias), h.ekf_for(seq))
+        return traj, _filter_extra(res)
+
     def network_gt_attitude_runner(ex: dict[str, TrainedModel]):
         """Rung (c): network-only with the ground-truth attitude."""
         def run(seq):
@@ -881,10 +890,11 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     xio_key = [classifier.key if classifier else None] + [experts[p].key for p in platforms]
     methods.append(("X-IONet", xio_key, routed_runner(experts), "main"))
     if exp.oracle_ladder:
-        methods.append((LADDER[0], [], error_free_oracle_runner, "ladder"))
-        methods.append((LADDER[1], [], oracle_runner("imu"), "ladder"))
-        methods.append((LADDER[2], [], oracle_runner("target"), "ladder"))
-        methods.append((LADDER[3], xio_key, network_gt_attitude_runner(experts), "ladder"))
+        methods.append((RUNG_A0, [], error_free_oracle_runner, "ladder"))
+        methods.append((RUNG_A1, [], bias_free_oracle_runner, "ladder"))
+        methods.append((RUNG_A, [], oracle_runner("imu"), "ladder"))
+        methods.append((LADDER[3], [], oracle_runner("target"), "ladder"))
+        methods.append((LADDER[4], xio_key, network_gt_attitude_runner(experts), "ladder"))
         if "no_ekf" not in exp.ablations:
             methods.append(("w/o EKF", xio_key, network_only_runner(experts), "ablation"))
     for title, tm in baselines.items():
@@ -916,6 +926,8 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                 if ref.role != "sim":
                     continue  # only a simulated sequence can be run again without its sensor's errors
                 run = runner(ref)
+            if runner is bias_free_oracle_runner and ref.role != "sim":
+                continue  # only a simulation knows its gyro bias
             tasks.append(EvalTask(title, key_parts, ref, name, run, group))
     for n, (task, (kind, value)) in enumerate(h.evaluate_all(tasks, workers=suite.workers), start=1):
         if kind == "note":

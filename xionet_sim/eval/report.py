@@ -24,20 +24,42 @@ PAPER_TABLE = {  # the paper's Table I and ablations (ATE/RTE in metres) for ori
 }
 
 
-LADDER = ("(a0) EKF + true IMU displacement, error-free IMU", "(a) EKF + true IMU displacement",
-          "(b) EKF + true target displacement", "(c) network, true attitude", "w/o EKF", "X-IONet")
+RUNG_A0 = "(a0) EKF + true IMU displacement, error-free IMU"
+RUNG_A1 = "(a1) EKF + true IMU displacement, true gyro bias removed"
+RUNG_A = "(a) EKF + true IMU displacement"
+LADDER = (RUNG_A0, RUNG_A1, RUNG_A, "(b) EKF + true target displacement", "(c) network, true attitude", "w/o EKF",
+          "X-IONet")
 """The oracle ladder, rung by rung; each adds one thing the real pipeline lacks: (a0) the filter
-on the true displacements (1 cm noise) of an error-free copy of the sensor on the same motion
-(simulated data only), (a) on its own sensor's, (b) on the odometry target's (for people the
-body, so the phone-body lever enters), (c) the network with the true attitude, (d) the network
-with the attitude the pipeline really has ("w/o EKF": the device's estimate), (e) the full
-pipeline (network in the EKF, windows rotated by the filter's attitude)."""
+on the true displacements (1 cm noise) of an error-free copy of the sensor on the same motion,
+(a1) on its own sensor's with the simulated gyro bias (``extras["gt_gyro_bias"]``) subtracted
+(both simulated data only), (a) on its own sensor's, (b) on the odometry target's (for people
+the body, so the phone-body lever enters), (c) the network with the true attitude, (d) the
+network with the attitude the pipeline really has ("w/o EKF": the device's estimate), (e) the
+full pipeline (network in the EKF, windows rotated by the filter's attitude)."""
 
-LADDER_CAUSE = {1: "the filter itself", 2: "the IMU's errors (turn-on gyro bias and scale factor, which the "
-                "filter cannot observe in yaw: a displacement in the gravity-aligned frame is heading-invariant)",
-                3: "the IMU-to-target lever (measurement model)", 4: "the network", 5: "the attitude",
-                6: "the filter fusing the network"}
-"""What the step up to rung k adds (rung 1 is judged against zero error)."""
+LADDER_CAUSE = {
+    RUNG_A0: "the filter itself",
+    RUNG_A1: "the IMU's errors other than the gyro bias (white noise, scale factors, misalignment, accelerometer bias)",
+    RUNG_A: ("the gyro bias: its component about the vertical is unobservable from displacements (a displacement "
+             "in the gravity-aligned frame is heading-invariant), so the heading drifts with it unless the "
+             "device's tilting brings every sensor axis near the horizontal"),
+    "(b) EKF + true target displacement": "the IMU-to-target lever (measurement model)",
+    "(c) network, true attitude": "the network",
+    "w/o EKF": "the attitude",
+    "X-IONet": "the filter fusing the network",
+}
+"""What the step up to a rung adds, from the rung below it (the first is judged against zero)."""
+
+
+def step_cause(rung: dict, below: dict | None) -> str:
+    """:data:`LADDER_CAUSE` of ``rung`` given the rung present below it: (a) straight above (a0)
+    adds all of the IMU's errors, (a) with nothing below is the filter and its sensor together."""
+    if rung["method"] == RUNG_A and below is None:
+        return "the filter on its own IMU (filter and sensor errors together)"
+    if rung["method"] == RUNG_A and below["method"] == RUNG_A0:
+        return ("the IMU's errors (gyro bias first: its vertical component is unobservable from displacements, "
+                "a displacement in the gravity-aligned frame being heading-invariant)")
+    return LADDER_CAUSE[rung["method"]]
 
 
 def ladder(rows: list[dict]) -> dict[str, list[dict]]:
@@ -58,16 +80,17 @@ def ladder(rows: list[dict]) -> dict[str, list[dict]]:
     return out
 
 
-def worst_step(rungs: list[dict]) -> tuple[dict, float] | None:
-    """The rung whose step up from the one below it (from 0 for the first) adds the most ATE."""
-    best, prev = None, 0.0
+def worst_step(rungs: list[dict]) -> tuple[dict, float, dict | None] | None:
+    """The rung whose step up from the one below it (from 0 for the first) adds the most ATE,
+    that step, and the rung below it (``None`` for the first)."""
+    best, prev, below = None, 0.0, None
     for r in rungs:
         if not math.isfinite(r["ate"]):
             continue
         step = r["ate"] - prev
         if best is None or step > best[1]:
-            best = (r, step)
-        prev = r["ate"]
+            best = (r, step, below)
+        prev, below = r["ate"], r
     return best
 
 
@@ -446,8 +469,7 @@ def render_markdown(results: dict) -> str:
         for ds, rungs in lad.items():
             w = worst_step(rungs)
             if w is not None:
-                first = w[0] is rungs[0] and w[0]["rung"] == 2  # real data: no error-free rung below (a)
-                cause = "the filter on its own IMU (filter and sensor errors together)" if first else LADDER_CAUSE[w[0]["rung"]]
+                cause = step_cause(w[0], w[2])
                 lines.append(f"- {ds}: the largest step is rung {w[0]['method']!r} (+{w[1]:.2f} m ATE): {cause}.")
         lines += [""]
     ekf_rows = [r for r in first_seed_rows(results) if isinstance(r.get("ekf"), dict)]
