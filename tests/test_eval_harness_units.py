@@ -13,11 +13,19 @@ from xionet_sim.eval.report import aggregate, render_markdown, rerender, write_r
 from xionet_sim.eval.suite import SUITE_DIR, load_suite
 
 
-@pytest.mark.parametrize("name", ["quick", "full", "paper"])
+@pytest.mark.parametrize("name", ["quick", "standard", "full", "paper"])
 def test_shipped_suites_parse(name):
     suite = load_suite(name)
     assert suite.name == name
     assert suite.sim and suite.expert.model == "xionet"
+    assert suite.seeds == (3 if name == "standard" else 1)
+    if name in ("quick", "standard"):  # the CPU suites: every sequence of a test set is 120 s, 8 of them
+        tests = [d for d in suite.sim if d.splits == [0.0, 0.0, 1.0]]
+        assert tests and all(d.sequences >= 8 and d.duration == 120.0 for d in tests)
+    if name == "standard":
+        assert {d.platform for d in suite.sim} == {"pedestrian", "go2", "anymal"}
+        train_s = sum(d.sequences * d.duration for d in suite.sim if d.splits[0] > 0)
+        assert train_s >= 3600.0  # hours of simulated training data
     if name == "paper":
         assert suite.expert.preset == "paper" and all(b.preset == "paper" for b in suite.baselines)
         assert suite.training.lr == 1e-4 and suite.training.epochs == 100 and suite.training.batch_size == 128
@@ -36,6 +44,9 @@ def test_bad_suite_names_file_and_field(tmp_path):
         load_suite(str(bad))
     with pytest.raises(BenchmarkError, match="known suites"):
         load_suite("no-such-suite")
+    bad.write_text('name = "x"\nseeds = 0\n[[sim]]\nname = "a"\nplatform = "go2"\n[expert]\nmodel = "xionet"\n')
+    with pytest.raises(BenchmarkError, match="'seeds'"):
+        load_suite(str(bad))
     assert (SUITE_DIR / "quick.toml").is_file()
 
 

@@ -10,17 +10,17 @@ THREADS_HELP = ("torch intra-op threads for the whole run (default: the suite's 
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="run a benchmark suite (quick, full, paper or a TOML file)",
+    p = sub.add_parser("bench", help="run a benchmark suite (quick, standard, full, paper or a TOML file)",
                        description="Generate/read datasets, train the classifier, experts and baselines, score the "
                                    "EKF pipeline and write results.md, results.json and plots. Stages are cached "
                                    "by content under OUT/cache, so a re-run only redoes what changed.")
-    p.add_argument("suite", help="suite name in benchmarks/suites (quick, full, paper) or a path to a .toml file")
+    p.add_argument("suite", help="suite name in benchmarks/suites (quick, standard, full, paper) or a path to a .toml file")
     p.add_argument("--out", default=None, help="output directory (default runs/<suite>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
-    p.add_argument("--seeds", type=int, default=1,
+    p.add_argument("--seeds", type=int, default=None,
                    help="train every model with N training seeds (suite seed, +1, ...) and report the spread "
-                        "across seeds (default 1)")
+                        "across seeds (default: the suite's 'seeds', 1 for quick, 3 for standard)")
     p.set_defaults(func=_bench)
 
     d = sub.add_parser("demo", help="the quick suite: the README's main job",
@@ -36,14 +36,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=_report)
 
 
-def _run(suite_name: str, out: str | None, progress: bool, threads: int | None = None, seeds: int = 1) -> int:
+def _run(suite_name: str, out: str | None, progress: bool, threads: int | None = None, seeds: int | None = None) -> int:
     from ..eval.benchmark import run_suite
     from ..eval.report import RESULTS_MD
     from ..eval.suite import load_suite
 
     suite = load_suite(suite_name)
     out_dir = Path(out or f"runs/{suite.name}")
-    run_suite(suite, out_dir, progress=progress, threads=threads, seeds=seeds)
+    run_suite(suite, out_dir, progress=progress, threads=threads, seeds=suite.seeds if seeds is None else seeds)
     text = (out_dir / RESULTS_MD).read_text()
     print()
     print(text)

@@ -215,6 +215,8 @@ class Suite:
             than the same jobs in turn on two threads (these small networks use a second
             thread poorly). The numbers are those of a ``threads // workers``-thread run
             whatever the worker count: that thread count is part of every stage's cache key.
+        seeds: training seeds (``seed``, ``seed + 1``, ...) every model is trained and scored
+            with, so that the report gives the spread across them (``bench --seeds`` overrides).
     """
 
     name: str
@@ -231,6 +233,7 @@ class Suite:
     rte_window_s: float = 60.0
     threads: int = 0
     workers: int = 1
+    seeds: int = 1
 
     def __post_init__(self):
         self.validate()
@@ -261,6 +264,8 @@ class Suite:
             raise BenchmarkError(f"{where}: field 'threads' must be an integer >= 0, got {self.threads!r}")
         if not (isinstance(self.workers, int) and self.workers >= 1):
             raise BenchmarkError(f"{where}: field 'workers' must be an integer >= 1, got {self.workers!r}")
+        if not (isinstance(self.seeds, int) and self.seeds >= 1):
+            raise BenchmarkError(f"{where}: field 'seeds' must be an integer >= 1, got {self.seeds!r}")
         if not (self.rte_window_s > 0):
             raise BenchmarkError(f"{where}: field 'rte_window_s' must be > 0, got {self.rte_window_s!r}")
         _check_model(where, "[expert]", self.expert)
