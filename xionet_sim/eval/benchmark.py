@@ -921,13 +921,9 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                 continue
             if group == "sim_to_real" and ref.role != "real-test":
                 continue
-            run = runner
-            if runner is error_free_oracle_runner:
-                if ref.role != "sim":
-                    continue  # only a simulated sequence can be run again without its sensor's errors
-                run = runner(ref)
-            if runner is bias_free_oracle_runner and ref.role != "sim":
-                continue  # only a simulation knows its gyro bias
+            if runner in (error_free_oracle_runner, bias_free_oracle_runner) and ref.role != "sim":
+                continue  # only a simulation can rerun without its sensor's errors, or knows its gyro bias
+            run = runner(ref) if runner is error_free_oracle_runner else runner
             tasks.append(EvalTask(title, key_parts, ref, name, run, group))
     for n, (task, (kind, value)) in enumerate(h.evaluate_all(tasks, workers=suite.workers), start=1):
         if kind == "note":

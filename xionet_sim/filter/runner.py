@@ -999,4 +999,3 @@ __all__ = [
     "run_filters",
     "warm_kernels",
 ]
-
