@@ -137,14 +137,15 @@ def test_realism_running_in_hand_on_real_data(tyrex_root, tmp_path):
         assert 2.6 <= r["sim"]["step_peak_hz"] <= 3.0
 
 
-def test_back_pocket_and_running_in_hand_pass_against_real_recordings(tyrex_root, tmp_path):
-    """The two modes the walker got wrong against real recordings of several subjects and the
-    shared ones alike (issue 15: |gyro| p95 25-34 % low, running-in-hand |accel| p5 -51 %) pass
-    every check at the command's defaults (the real recordings' duration, two people)."""
+def test_back_pocket_running_in_hand_and_phoning_pass_against_real_recordings(tyrex_root, tmp_path):
+    """The modes the walker got wrong against real recordings of several subjects and the shared
+    ones alike (issue 15: |gyro| p95 25-34 % low, running-in-hand |accel| p5 -51 %; phoning's step
+    peak 1.35 Hz against 1.53 Hz, |gyro| p5 / p95 -31 / -28 %) pass every check at the command's
+    defaults (the real recordings' duration, two people)."""
     rc = main(["realism", "--real", str(tyrex_root), "--out", str(tmp_path), "--imu", "auto",
-               "--modes", "back_pocket,running_hand"])
+               "--modes", "back_pocket,running_hand,phoning"])
     assert rc == 0
     modes = json.loads((tmp_path / "realism.json").read_text())["modes"]
-    assert set(modes) == {"back_pocket", "running_hand"}
+    assert set(modes) == {"back_pocket", "running_hand", "phoning"}
     for name, r in modes.items():
         assert all(r["checks"].values()), (name, r["checks"])

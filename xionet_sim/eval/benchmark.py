@@ -726,8 +726,11 @@ def combine_seeds(runs: list[dict]) -> dict:
         models.update({label + suffix: m for label, m in run["models"].items()})
         notes += [n for n in run["notes"] if n not in notes]
     timings = {k: sum(r["timings"].get(k, 0.0) for r in runs) for k in first["timings"]}
+    loo = _sim_to_real_summary(rows, [])
+    for ds, per in (loo or {}).items():  # the folds are the same in every seed
+        per["folds"] = (first.get("sim_to_real_loo") or {}).get(ds, {}).get("folds", [])
     return {**first, "rows": rows, "models": models, "notes": notes, "timings": timings,
-            "train_seeds": [r["seed"] for r in runs]}
+            "train_seeds": [r["seed"] for r in runs], "sim_to_real_loo": loo}
 
 
 def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool = True) -> dict:
@@ -774,6 +777,18 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     with_real = exp.sim_to_real and bool(h.stores(roles=("real-train",)))
     if with_real:
         jobs += [TrainJob(f"sim+real/{p}", suite.expert, h.stores(p, roles=("sim", "real-train"))) for p in platforms]
+    folds = []
+    if exp.sim_to_real_loo:
+        from .sim_to_real import build_folds, fold_label
+
+        if "pedestrian" not in platforms:
+            h.notes.append("sim-to-real: no simulated pedestrian set to train on; no leave-one-out folds")
+        else:
+            folds, fold_notes = build_folds(h, exp.sim_to_real_folds)
+            h.notes.extend(fold_notes)
+            for f in folds:
+                jobs.append(TrainJob(fold_label(f, "real only"), suite.expert, [f.train_ref]))
+                jobs.append(TrainJob(fold_label(f, "sim + real"), suite.expert, h.stores("pedestrian") + [f.train_ref]))
 
     trained = h.train_all(jobs, workers=suite.workers)
     classifier = trained.get("classifier")
@@ -820,8 +835,8 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         run.many, run.prepare = many, sources.prepare
         return run
 
-    def single_runner(tm: TrainedModel):
-        only = platforms[0]
+    def single_runner(tm: TrainedModel, only: str | None = None):
+        only = only or platforms[0]
         sources = SourceFactory(inference, [only], {only: tm.model}, None,
                                 {} if tm.fixed_cov is None else {only: tm.fixed_cov}, h.stage_threads)
 
@@ -864,10 +879,11 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         traj, res = run_oracle(seq.replace(gyro=seq.gyro - bias), h.ekf_for(seq))
         return traj, _filter_extra(res)
 
-    def network_gt_attitude_runner(ex: dict[str, TrainedModel]):
-        """Rung (c): network-only with the ground-truth attitude."""
+    def network_gt_attitude_runner(ex: dict[str, TrainedModel], routed: bool = True):
+        """Rung (c): network-only with the ground-truth attitude (``routed=False``: the one
+        model of ``ex`` on every window, no classifier)."""
         def run(seq):
-            model = next(iter(ex.values())).model if classifier is None else Router(
+            model = next(iter(ex.values())).model if classifier is None or not routed else Router(
                 classifier.model, {p: m.model for p, m in ex.items()}, platforms)
             starts, X, R_yaw, _ = network_only_windows(seq, attitude=true_attitude)
             traj = integrate_displacements(seq, starts, predict_displacements(X, model), R_yaw,
@@ -925,6 +941,20 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                 continue  # only a simulation can rerun without its sensor's errors, or knows its gyro bias
             run = runner(ref) if runner is error_free_oracle_runner else runner
             tasks.append(EvalTask(title, key_parts, ref, name, run, group))
+    if folds:
+        from .sim_to_real import GROUP, GROUP_NETWORK
+
+        sim_only_runner = single_runner(experts["pedestrian"], "pedestrian")
+        sim_only_network = network_gt_attitude_runner({"pedestrian": experts["pedestrian"]}, routed=False)
+        for f in folds:
+            for arm in ("sim only", "real only", "sim + real"):
+                tm = experts["pedestrian"] if arm == "sim only" else trained[fold_label(f, arm)]
+                ekf_run = sim_only_runner if arm == "sim only" else single_runner(tm, "pedestrian")
+                net_run = sim_only_network if arm == "sim only" else network_gt_attitude_runner(
+                    {"pedestrian": tm}, routed=False)
+                tasks.append(EvalTask(arm, [tm.key], f.test_ref, f.left_out, ekf_run, GROUP))
+                tasks.append(EvalTask(arm, [tm.key, "network, true attitude"], f.test_ref, f.left_out, net_run,
+                                      GROUP_NETWORK))
     for n, (task, (kind, value)) in enumerate(h.evaluate_all(tasks, workers=suite.workers), start=1):
         if kind == "note":
             h.notes.append(value)
@@ -966,6 +996,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         "rows": rows,
         "classification": decisions,
         "coverage": coverage_rows,
+        "sim_to_real_loo": _sim_to_real_summary(rows, folds),
         "metric_definitions": METRIC_DEFINITIONS,
     }
     if write:
@@ -982,6 +1013,18 @@ METRIC_DEFINITIONS = {
     "drift_pct": "final position error as a percentage of the distance travelled",
     "coverage": "fraction of test windows whose displacement error lies within 3 predicted standard deviations, per axis",
 }
+
+
+def _sim_to_real_summary(rows: list[dict], folds: list) -> dict | None:
+    """The leave-one-out table for ``results.json``, with what each fold trained and validated on."""
+    from .sim_to_real import summary
+
+    s = summary(rows)
+    if s is not None:
+        for ds, per in s.items():
+            per["folds"] = [{"left_out": f.left_out, "train": f.train_names, "val": f.val_name}
+                            for f in folds if f.test_ref.name == ds]
+    return s
 
 
 def _filter_extra(res) -> dict:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..data.store import atomic_path, write_json_atomic
 from ..errors import BenchmarkError
-from . import stats
+from . import sim_to_real, stats
 
 RESULTS_JSON = "results.json"
 RESULTS_MD = "results.md"
@@ -497,6 +497,7 @@ def render_markdown(results: dict) -> str:
         lines += [f"## {title}", ""]
         lines += metric_table({**ref, **agg}, list(ref) + list(agg), datasets)
         lines += [""]
+    lines += sim_to_real.report_lines(rows)
     if results.get("classification"):
         per = defaultdict(lambda: [0, 0])
         for r in results["classification"]:

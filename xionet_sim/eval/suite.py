@@ -167,6 +167,11 @@ class Experiments:
         joint_model: one X-IONet trained on all platforms vs the routed experts (paper Fig. 7).
         cross_platform: the pedestrian expert on quadruped data (the paper's failure case).
         sim_to_real: experts trained on simulated only vs simulated + real-train datasets.
+        sim_to_real_loo: the leave-one-recording-out experiment of ``eval.sim_to_real`` on
+            every real pedestrian test set: per recording, pedestrian experts trained on
+            simulation alone, on the other recordings alone and on both, scored on it.
+        sim_to_real_folds: with ``sim_to_real_loo``, the first this many recordings of a set
+            (in name order) are left out in turn (0: every recording, the experiment proper).
         max_test_sequences: cap per dataset on sequences scored (0 = all).
         oracle_ladder: score the rungs below the pipeline on every test sequence (the filter on
             true displacements of the IMU and of the target, the network with the true
@@ -186,6 +191,8 @@ class Experiments:
     joint_model: bool = False
     cross_platform: bool = False
     sim_to_real: bool = False
+    sim_to_real_loo: bool = False
+    sim_to_real_folds: int = 0
     max_test_sequences: int = 0
     inference: str = "torch"
 
@@ -254,8 +261,10 @@ class Suite:
             if not all(importlib.util.find_spec(m) for m in ("onnx", "onnxruntime")):
                 raise BenchmarkError(f"{where}: [experiments] inference = 'onnx' needs onnxruntime and onnx: "
                                      "pip install 'xionet-sim[onnx]' (make demo installs them), or set inference = 'torch'")
-        if self.experiments.max_test_sequences < 0:
-            raise BenchmarkError(f"{where}: [experiments] field 'max_test_sequences' must be >= 0")
+        for f in ("max_test_sequences", "sim_to_real_folds"):
+            v = getattr(self.experiments, f)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise BenchmarkError(f"{where}: [experiments] field '{f}' must be an integer >= 0, got {v!r}")
         if not self.sim:
             raise BenchmarkError(f"{where}: no [[sim]] dataset: the classifier and the experts train on simulated data")
         if self.expert is None:

@@ -126,10 +126,15 @@ PLACEMENTS: dict[str, Placement] = {
                   gait_rock_rad=(0.04, 0.03),
                   arm=ArmPose(shoulder_flex=0.9, shoulder_abd=-0.1, elbow=0.9, swing=0.08, elbow_swing=0.2),
                   cadence_factor=0.85, speed_factor=0.8, look_around=True),
-        Placement("phoning", "hand", _PHONING_R, wobble_rot_rad=0.03, wobble_pos_m=0.003, wobble_hz=1.0,
-                  gait_rock_rad=(0.03, 0.03),
+        # a phone at the ear moves with the head and the hand that holds it, which nod and yaw
+        # with every step; talking loads attention less than reading a screen, so the cadence
+        # stays (the slower walk is in shorter steps). With texting's cadence and a phone fixed
+        # to the hand (wobble 0.03, rock 0.03 rad) the step peak came out 1.35 Hz against 1.53 Hz
+        # real and |gyro| p5 / p95 31 / 28 % low.
+        Placement("phoning", "hand", _PHONING_R, wobble_rot_rad=0.05, wobble_pos_m=0.003, wobble_hz=1.0,
+                  gait_rock_rad=(0.08, 0.06),
                   arm=ArmPose(shoulder_flex=0.45, shoulder_abd=0.35, elbow=2.35, swing=0.05, elbow_swing=0.1),
-                  cadence_factor=0.92, speed_factor=0.9),
+                  cadence_factor=1.0, speed_factor=0.9),
         Placement("swinging", "hand", _GRIP_R, wobble_rot_rad=0.05, wobble_pos_m=0.003, wobble_hz=2.0,
                   gait_rock_rad=(0.15, 0.06),
                   arm=ArmPose(shoulder_flex=0.15, shoulder_abd=0.08, elbow=0.35, swing=1.7, elbow_swing=1.2)),

@@ -1,0 +1,182 @@
+"""Leave-one-recording-out sim-to-real experiment (issue 15, item 6).
+
+Does the simulator pay off on real data? For every recording of a real pedestrian test set, one
+fold: the recording is left out, and three pedestrian experts of the suite's expert spec and
+budget are scored on it, each through the same filter:
+
+- ``sim only``: the suite's own expert, trained on the simulated sets alone (one model for all
+  folds: it never sees a real recording);
+- ``real only``: trained on the other real recordings alone;
+- ``sim + real``: trained on the simulated sets and the other real recordings together.
+
+Every model gets the same number of optimiser steps (the suite's budget), so ``sim + real``
+against ``real only`` asks whether the simulated data are worth the share of the steps they
+take. A fold's real recordings are split into training recordings and one validation recording
+(the next one in name order after the left-out one), which picks the checkpoint of the two
+fold models; the left-out recording is never seen in training or selection.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from ..data.store import DatasetStore
+from .cache import content_key
+
+ARMS = ("sim only", "real only", "sim + real")
+"""The three training sources of a fold, in table order."""
+
+GROUP = "sim_to_real_loo"
+"""Row group of the fold scores through the filter."""
+GROUP_NETWORK = "sim_to_real_loo_network"
+"""Row group of the same models network-only with the ground-truth attitude (no filter): says
+whether a difference comes from the networks or from the filter."""
+
+MIN_RECORDINGS = 3
+"""A fold needs a left-out recording, a validation recording and at least one to train on."""
+
+
+@dataclasses.dataclass
+class Fold:
+    """One fold: the left-out recording of ``test_ref`` and the store of the others."""
+
+    test_ref: object  # DataRef of the real test set
+    left_out: str
+    train_ref: object  # DataRef of the fold's store (role "real-train")
+    train_names: list[str]
+    val_name: str
+
+
+def fold_split(names: list[str], left_out: str) -> tuple[list[str], str]:
+    """The training recordings and the validation recording of the fold that leaves ``left_out``
+    out: validation is the next recording after it in name order (cyclic), so that over all
+    folds every recording validates once."""
+    order = sorted(names)
+    if left_out not in order:
+        raise ValueError(f"fold_split: {left_out!r} is not one of the recordings")
+    k = order.index(left_out)
+    val = order[(k + 1) % len(order)]
+    return [n for n in order if n not in (left_out, val)], val
+
+
+def build_folds(h, max_folds: int = 0) -> tuple[list[Fold], list[str]]:
+    """The folds of every real pedestrian test set of harness ``h`` (fold stores cached in its
+    ``data`` stage), and notes on the sets that cannot be folded. ``max_folds`` > 0: the first
+    that many recordings of each set in name order (a quick check; 0 = every recording)."""
+    from .benchmark import DataRef
+
+    folds: list[Fold] = []
+    notes: list[str] = []
+    for ref in h.data:
+        if ref.role != "real-test":
+            continue
+        store = DatasetStore(ref.path)
+        names = sorted(store.names(split="test", platform="pedestrian"))
+        if len(names) < MIN_RECORDINGS:
+            notes.append(f"sim-to-real: {ref.name} has {len(names)} pedestrian recording(s); a leave-one-out fold "
+                         f"needs {MIN_RECORDINGS}, so it has none")
+            continue
+        for left_out in names[:max_folds] if max_folds else names:
+            train, val = fold_split(names, left_out)
+            key = content_key("loo-fold", ref.key, left_out, train, val)
+            d = h.cache.dir("data", key)
+            if h.cache.done("data", key) is None:
+                d = h.cache.fresh("data", key)
+                fold_store = DatasetStore(d, create=True, info={"fold_of": ref.name, "left_out": left_out})
+                for n in train:
+                    fold_store.add(store.load(n), "train")
+                fold_store.add(store.load(val), "val")
+                h.cache.finish("data", key, {"fold_of": ref.name, "left_out": left_out, "train": train, "val": val})
+            train_ref = DataRef(f"{ref.name} without {left_out}", Path(d), key, "pedestrian", "real-train")
+            folds.append(Fold(ref, left_out, train_ref, train, val))
+    return folds, notes
+
+
+def fold_label(fold: Fold, arm: str) -> str:
+    """The model label of a fold's ``real only`` or ``sim + real`` expert."""
+    return f"loo/{fold.test_ref.name}/{fold.left_out}/{'real' if arm == 'real only' else 'sim+real'}"
+
+
+def summary(rows: list[dict]) -> dict | None:
+    """Per real set: each arm's mean ATE/RTE/drift with bootstrap intervals, through the filter
+    and network-only with the true attitude, the per-fold ATEs, and the paired comparisons of
+    ``sim + real`` against the two others (None without fold rows)."""
+    from . import report, stats
+
+    if not any(r.get("group") == GROUP for r in rows):
+        return None
+    out = {}
+    ekf, net = report.aggregate(rows, GROUP), report.aggregate(rows, GROUP_NETWORK)
+    sets = list(dict.fromkeys(r["dataset"] for r in rows if r.get("group") == GROUP))
+    for ds in sets:
+        arms = {}
+        for arm in ARMS:
+            cells = {}
+            for where, agg in (("ekf", ekf), ("network", net)):
+                c = agg.get(arm, {}).get(ds)
+                if c is not None:
+                    cells[where] = {k: c[k] for k in ("n", "ate", "ate_ci", "rte", "rte_ci", "drift_pct", "diverged")}
+                    cells[where]["per_fold_ate"] = c["per_sequence"]["ate"]
+            arms[arm] = cells
+        paired = []
+        for where, agg in (("ekf", ekf), ("network", net)):
+            ref = agg.get("sim + real", {}).get(ds)
+            for other in ("real only", "sim only"):
+                c = agg.get(other, {}).get(ds)
+                if ref is None or c is None:
+                    continue
+                for m in report.METRICS:
+                    cmp = stats.paired_comparison(ref["per_sequence"][m], c["per_sequence"][m])
+                    paired.append({"scored": where, "other": other, "metric": m, **cmp})
+        out[ds] = {"arms": arms, "paired": paired}
+    return out
+
+
+def report_lines(rows: list[dict]) -> list[str]:
+    """The report's sim-to-real section (empty without fold rows)."""
+    from .report import _fmt
+
+    s = summary(rows)
+    if not s:
+        return []
+    lines = ["## Sim-to-real, leave one recording out", "",
+             ("Per fold one real recording is left out and scored by pedestrian experts trained on simulation "
+              "alone, on the other real recordings alone (one of them for checkpoint selection), and on both; "
+              "same expert, same steps, same filter. Mean over folds [95 % bootstrap interval]; drift is the "
+              "final error as % of the distance walked."), ""]
+    for ds, per in s.items():
+        lines += [f"### {ds}", "", ("| training data | folds | ATE (m) | RTE (m) | drift (%) | diverged | "
+                  "ATE network-only, true attitude (m) |"), "|---|---:|---:|---:|---:|---:|---:|"]
+        for arm in ARMS:
+            e, n = per["arms"][arm].get("ekf"), per["arms"][arm].get("network")
+            if e is None:
+                continue
+
+            def ci(c, m):
+                v = _fmt(c[m])
+                return v if c.get(f"{m}_ci") is None or v == "—" else f"{v} [{c[f'{m}_ci'][0]:.2f}, {c[f'{m}_ci'][1]:.2f}]"
+            lines.append(f"| {arm} | {e['n']} | {ci(e, 'ate')} | {ci(e, 'rte')} | {_fmt(e['drift_pct'])} | "
+                         f"{e['diverged']} | {ci(n, 'ate') if n else '—'} |")
+        lines += ["", "| left-out recording | " + " | ".join(f"{a} ATE" for a in ARMS) + " |",
+                  "|---|" + "---:|" * len(ARMS)]
+        folds = sorted({k for arm in ARMS for k in (per["arms"][arm].get("ekf") or {}).get("per_fold_ate", {})})
+        for k in folds:
+            lines.append(f"| {k} | " + " | ".join(_fmt((per["arms"][a].get("ekf") or {}).get("per_fold_ate", {}).get(k))
+                                                  for a in ARMS) + " |")
+        lines += ["", ("| sim + real vs | scored | metric | pairs | wins / losses / ties | mean difference (m) | "
+                  "Wilcoxon p |"), "|---|---|---|---:|---:|---:|---:|"]
+        for r in per["paired"]:
+            p = "—" if r["p"] is None else f"{r['p']:.3g}" + (" (low power)" if r["low_power"] else "")
+            lines.append(f"| {r['other']} | {'filter' if r['scored'] == 'ekf' else 'network, true attitude'} | "
+                         f"{r['metric'].upper()} | {r['pairs']} | {r['wins']} / {r['losses']} / {r['ties']} | "
+                         f"{_fmt(r['mean_diff'])} | {p} |")
+        head = next((r for r in per["paired"] if r["scored"] == "ekf" and r["other"] == "real only"
+                     and r["metric"] == "ate"), None)
+        if head is not None and head["pairs"]:
+            verdict = ("pays off" if head["mean_diff"] < 0 and head["p"] is not None and head["p"] < 0.05 else
+                       "does not pay off significantly" if head["mean_diff"] < 0 else "does not pay off")
+            lines += ["", (f"On {ds} the simulator {verdict}: sim + real beats real only in {head['wins']} of "
+                           f"{head['pairs']} folds (mean ATE difference {head['mean_diff']:+.2f} m).")]
+        lines += [""]
+    return lines
