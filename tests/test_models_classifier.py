@@ -89,6 +89,38 @@ def test_presets_shapes_and_kaiming_init():
         PlatformClassifier(1)
 
 
+def test_presets_ignore_a_constant_horizontal_accel_offset(tmp_path):
+    """A tilt error of the window's attitude adds ``g sin(error)`` to the horizontal accel
+    channels: the presets' classifier gives the same logits with and without it, a classifier
+    without the centring does not, and a classifier checkpoint written before the centring
+    (format 2) loads without it, as it was trained."""
+    from xionet_sim.train.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
+
+    torch.manual_seed(0)
+    x = torch.randn(8, 6, 200)
+    tilt = torch.zeros(1, 6, 1)
+    tilt[0, 3, 0], tilt[0, 4, 0] = 0.5, -0.3  # ~3 and ~2 degrees of tilt error
+    for preset in ("cpu", "paper"):
+        model = registry.build("classifier", preset).eval()
+        model.input_norm.std.fill_(2.0)  # centring holds after the input standardisation too
+        with torch.no_grad():
+            assert torch.allclose(model(x), model(x + tilt), atol=1e-5)
+    plain = registry.build("classifier", "cpu", center_horizontal_accel=False).eval()
+    with torch.no_grad():
+        assert not torch.allclose(plain(x), plain(x + tilt), atol=1e-3)
+    path = save_checkpoint(tmp_path / "old.pt", plain, name="classifier", preset="cpu", overrides={},
+                           kind="classifier")
+    payload = read_checkpoint(path)
+    payload["format"] = 2
+    torch.save(payload, path)
+    old, _ = load_checkpoint(path)
+    assert old.center_horizontal_accel is False
+    with torch.no_grad():
+        assert torch.equal(old(x), plain(x))
+    with pytest.raises(ModelError, match="center_horizontal_accel"):
+        PlatformClassifier(2, in_channels=3, center_horizontal_accel=True)
+
+
 def test_classifier_separates_walking_from_trotting(tmp_path):
     from xionet_sim.train.config import TrainConfig
     from xionet_sim.train.trainer import train
@@ -218,3 +250,33 @@ def test_router_with_real_models_and_errors():
     assert out["cov"].shape == (6, 3, 3) and out["log_var"].shape == (6, 3)
     with pytest.raises(ModelError, match="no expert"):
         Router(classifier, {"pedestrian": experts["pedestrian"]}, PLATFORMS)
+
+
+def test_quiet_windows_are_those_without_a_gait():
+    from xionet_sim.models.classifier import QUIET_ACCEL_STD, quiet_windows
+
+    rng = np.random.default_rng(3)
+    moving = np.stack([gait_window(k, rng) for k in PLATFORMS * 4])
+    assert not quiet_windows(moving).any()  # a walk and a trot swing the accelerometer by metres/s^2
+    still = np.zeros((6, 200), np.float32)
+    still[5] = frames.GRAVITY
+    still[3:5] += 0.3  # a tilt error is a constant: still quiet
+    still += rng.normal(0, 0.05, (6, 200)).astype(np.float32)  # a phone held still: 0.05 m/s^2 per axis
+    assert quiet_windows(still) and quiet_windows(still[None]).shape == (1,)
+    assert QUIET_ACCEL_STD < min(np.linalg.norm(w[3:].std(axis=1)) for w in moving) / 3
+
+
+def test_routing_memory_keeps_the_moving_majority_through_a_standstill():
+    from xionet_sim.models.classifier import HOLD_WINDOWS, RoutingMemory
+
+    rng = np.random.default_rng(4)
+    walk, still = gait_window("pedestrian", rng), np.full((6, 200), 0.01, np.float32)
+    mem = RoutingMemory()
+    assert mem.decide(still, 1) == 1  # nothing to keep yet: the classifier decides
+    assert [mem.decide(walk, k) for k in (0, 0, 0, 1)] == [0, 0, 0, 1]  # moving windows: the classifier
+    assert mem.decide(still, 1) == 0  # a quiet window: the majority of the recent moving ones
+    assert mem.decide(walk, 1) == 1 and mem.decide(walk, 1) == 1
+    assert mem.decide(still, 0) == 1  # a tie (3 : 3) goes to the most recent
+    for _ in range(HOLD_WINDOWS):
+        mem.decide(walk, 1)
+    assert mem.recent == [1] * HOLD_WINDOWS and mem.decide(still, 0) == 1  # only the last HOLD_WINDOWS count

@@ -344,3 +344,39 @@ def test_run_filters_without_a_batch_answer_is_run_filter_to_the_bit(seq):
     together = run_filters([FilterJob(seq.t, seq.gyro, seq.accel, s, None, init) for s in sources()])
     for a, b in zip(alone, together, strict=True):
         _assert_same_result(b, a)
+
+
+def test_every_source_holds_the_platform_through_quiet_windows(runs):
+    """RoutedSource, RoutedModels one by one and RoutedModels in a batch route a window with no
+    gait to the majority platform of the recent moving windows (models.classifier.RoutingMemory),
+    and agree with each other on every decision."""
+    import dataclasses
+
+    from xionet_sim.models.classifier import quiet_windows
+
+    class QuietIsQuadruped(torch.nn.Module):
+        """Logits for 'pedestrian' on moving windows and 'quadruped' on still ones."""
+
+        def forward(self, x):
+            still = (x[:, 3:].std(dim=2).norm(dim=1) < 0.3).float()
+            return torch.stack([1.0 - still, still], dim=1) * 4.0
+
+    run = dataclasses.replace(online.load_run(runs["bench"]), classifier=QuietIsQuadruped())
+    rng = np.random.default_rng(0)
+    moving = [(rng.normal(0, 2.0, (6, 200)) + np.array([0, 0, 0, 0, 0, 9.81])[:, None]).astype(np.float32)
+              for _ in range(12)]
+    quiet = [(rng.normal(0, 0.02, (6, 200)) + np.array([0, 0, 0, 0.3, 0, 9.81])[:, None]).astype(np.float32)
+             for _ in range(4)]
+    assert not quiet_windows(np.stack(moving)).any() and quiet_windows(np.stack(quiet)).all()
+    xs = moving + quiet
+    one = RoutedSource(run.classifier, run.experts, run.platforms)
+    two = online.RoutedModels(online.TorchModels(run), run.platforms, run.fixed_covs)
+    many = online.RoutedModels(two.models, run.platforms, run.fixed_covs)
+    for n, x in enumerate(xs):
+        one.measure(x, n, n + 200)
+        two.measure(x, n, n + 200)
+    many.measure_many([(many, x, n) for n, x in enumerate(xs)])
+    ks = [k for _, k, _ in one.decisions]
+    assert ks == [k for _, k, _ in two.decisions] == [k for _, k, _ in many.decisions]
+    assert ks[:len(moving)] == [0] * len(moving)  # the classifier's own choice
+    assert ks[len(moving):] == [0] * len(quiet)  # held: the classifier alone said 1 there

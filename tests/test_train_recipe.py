@@ -18,7 +18,7 @@ from xionet_sim.models import registry
 from xionet_sim.models.baselines.common import diagonal_output
 from xionet_sim.models.normalize import VAR_FLOOR
 from xionet_sim.models.xionet import covariance_outputs
-from xionet_sim.train.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
+from xionet_sim.train.checkpoint import FORMAT_VERSION, load_checkpoint, read_checkpoint, save_checkpoint
 from xionet_sim.train.config import TrainConfig
 from xionet_sim.train.trainer import _monitor_of, _Objective, train, warmup_cosine_factor
 
@@ -33,7 +33,7 @@ def _config(store, **kw) -> TrainConfig:
 def test_input_norm_is_fitted_stored_and_applied_after_reload(training_store, tmp_path):
     result = train(_config(training_store, epochs=1), tmp_path / "run", progress=False)
     model, meta = load_checkpoint(result.checkpoint)
-    assert meta["format"] == 2
+    assert meta["format"] == FORMAT_VERSION
     mean, std = model.input_norm.mean.squeeze(1), model.input_norm.std.squeeze(1)
     assert abs(float(mean[5]) - 9.81) < 0.05 and float(mean[:5].abs().max()) < 0.3  # accel z carries gravity
     assert float(std[5]) < 0.2  # the synthetic accel noise is 0.05 m/s^2

@@ -38,6 +38,7 @@ from ..data.store import atomic_path, write_json_atomic
 from ..errors import ModelError
 from ..filter.ekf import EkfConfig
 from ..filter.runner import STATIC_SAMPLES, Estimate, FilterResult, InitialState, OnlineFilter
+from ..models.classifier import RoutingMemory
 
 BACKENDS = ("torch", "onnx")
 MANIFEST = "onnx.json"
@@ -443,13 +444,15 @@ def export_onnx(run: RunModels, out: str | Path, batch: int | None = None) -> Pa
 class RoutedModels:
     """The measurement source of the odometer, over either backend: the classifier routes the
     window (when there is one), the chosen expert measures; ``decisions`` records
-    ``(window start, platform index, confidence)`` as :class:`.pipeline.RoutedSource` does."""
+    ``(window start, platform index, confidence)`` as :class:`.pipeline.RoutedSource` does, and
+    a window with no gait keeps the stream's last platform as there (``memory``)."""
 
     models: TorchModels | OnnxModels
     platforms: list[str]
     fixed_covs: dict[str, np.ndarray] = field(default_factory=dict)
     decisions: list[tuple[int, int, float]] = field(default_factory=list)
     seconds: float = 0.0
+    memory: RoutingMemory = field(default_factory=RoutingMemory)
 
     def measure(self, x: np.ndarray, i: int, j: int):
         t0 = time.perf_counter()
@@ -457,6 +460,7 @@ class RoutedModels:
         m.load(x)
         if m.classifier is not None:
             k, confidence = m.route()
+            k = self.memory.decide(x, k)
             self.decisions.append((i, k, confidence))
         else:
             k = 0
@@ -487,6 +491,7 @@ class RoutedModels:
         X = np.ascontiguousarray(np.stack([x for _, x, _ in windows]), dtype=np.float32)
         if m.classifier is not None:
             ks, confidences = m.route_many(X)
+            ks = np.array([src.memory.decide(x, int(k)) for (src, x, _), k in zip(windows, ks)], dtype=int)
             for (src, _, i), k, confidence in zip(windows, ks, confidences):
                 src.decisions.append((i, int(k), float(confidence)))
         else:

@@ -25,7 +25,7 @@ from ..data.sequence import ImuSequence
 from ..errors import BenchmarkError
 from ..filter.ekf import EkfConfig
 from ..filter.runner import FilterJob, FilterResult, GroundTruthSource, InitialState, run_filter, run_filters
-from ..models.classifier import Router
+from ..models.classifier import Router, RoutingMemory
 
 
 def _as_tensor(x: np.ndarray, device: str) -> torch.Tensor:
@@ -67,7 +67,8 @@ class RoutedSource:
     (:class:`~xionet_sim.models.classifier.Router` does the routing).
 
     Every decision is recorded (``decisions``: window start, platform index, confidence) so a
-    benchmark can report classification accuracy on exactly the windows the filter used.
+    benchmark can report classification accuracy on exactly the windows the filter used. A
+    window with no gait keeps the stream's last platform (:class:`~xionet_sim.models.classifier.RoutingMemory`).
     """
 
     classifier: torch.nn.Module
@@ -76,15 +77,18 @@ class RoutedSource:
     fixed_covs: dict[str, np.ndarray] = field(default_factory=dict)
     device: str = "cpu"
     decisions: list[tuple[int, int, float]] = field(default_factory=list)
+    memory: RoutingMemory = field(default_factory=RoutingMemory)
 
     def __post_init__(self):
         self.router = Router(self.classifier, self.experts, self.platforms).eval()
 
     @torch.no_grad()
     def measure(self, x: np.ndarray, i: int, j: int):
-        out = self.router(_as_tensor(x[None], self.device))
-        k = int(out["platform"][0])
-        self.decisions.append((i, k, float(out["confidence"][0])))
+        xt = _as_tensor(x[None], self.device)
+        index, confidence, _ = self.router.route(xt)
+        k = self.memory.decide(x, int(index[0]))
+        self.decisions.append((i, k, float(confidence[0])))
+        out = self.experts[self.platforms[k]](xt)
         return out["disp"][0].double().cpu().numpy(), _covariance_of(out, self.fixed_covs.get(self.platforms[k]))
 
 

@@ -11,7 +11,9 @@ exactly the windows assigned to it. Adding a platform = its data + retraining th
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -21,11 +23,25 @@ from .init import KAIMING_FAN_IN_RELU, init_weights_
 
 
 class PlatformClassifier(nn.Module):
-    """[B, 6, W] network-frame windows -> [B, n_platforms] logits (any W >= 2**len(channels))."""
+    """[B, 6, W] network-frame windows -> [B, n_platforms] logits (any W >= 2**len(channels)).
+
+    ``center_horizontal_accel``: subtract each window's mean from its horizontal accelerometer
+    channels (x, y of the gravity-aligned frame) before the convolutions. A tilt error of the
+    attitude the window was rotated with puts ``g * sin(error)`` there (0.17 m/s^2 per degree)
+    and little else does over 1 s, so the mean tells the classifier about the attitude filter
+    rather than the platform. Trained on simulated windows rotated by the true attitude, a
+    classifier that saw it sent 17 % of a real augmented-reality recording (phone held up,
+    mostly still) to the quadruped expert when the windows were rotated by the phone's own
+    attitude (2 deg of tilt off the motion capture) and none with the motion-capture attitude;
+    an offset of 0.2 m/s^2 on x alone did the same. Needs ``in_channels`` = 6 (gyro, accel).
+    """
 
     def __init__(self, n_platforms: int = 2, channels: Sequence[int] = (32, 64, 128), kernel: int = 7,
-                 pool: int = 2, in_channels: int = 6, dropout: float = 0.0):
+                 pool: int = 2, in_channels: int = 6, dropout: float = 0.0, center_horizontal_accel: bool = False):
         super().__init__()
+        if center_horizontal_accel and in_channels != 6:
+            raise ModelError(f"classifier: center_horizontal_accel needs the 6 window channels, got in_channels={in_channels}")
+        self.center_horizontal_accel = bool(center_horizontal_accel)
         if n_platforms < 2:
             raise ModelError(f"classifier: n_platforms must be >= 2, got {n_platforms}")
         if len(channels) != 3:
@@ -49,6 +65,9 @@ class PlatformClassifier(nn.Module):
         init_weights_(self, conv=KAIMING_FAN_IN_RELU, linear=KAIMING_FAN_IN_RELU)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.center_horizontal_accel:
+            horizontal = x[:, 3:5]
+            x = torch.cat([x[:, :3], horizontal - horizontal.mean(dim=2, keepdim=True), x[:, 5:]], dim=1)
         return self.fc(self.drop(self.pool(self.features(x)).flatten(1)))
 
 
@@ -106,9 +125,52 @@ class Router(nn.Module):
         return out
 
 
+QUIET_ACCEL_STD = 0.3
+"""m/s^2: a window whose accelerometer varies less than this (the norm of its per-axis standard
+deviations, network frame) holds no gait. Every gait loads the body at each footfall: walking
+people, trotting and walking robots swing their specific force by 1-10 m/s^2 per step, a phone
+held still in the hand by 0.1-0.2 m/s^2. Such a window says nothing about the platform: on a
+real augmented-reality recording (phone held up, mostly still) the misrouted windows had a
+median of 0.19 m/s^2, the correctly routed ones 0.35 m/s^2 (10th percentile 0.22)."""
+
+
+def quiet_windows(x) -> np.ndarray:
+    """[B] bool (or a bool for one [6, W] window): which windows hold no gait (:data:`QUIET_ACCEL_STD`)."""
+    a = np.asarray(x, dtype=np.float64)[..., 3:6, :]
+    return np.linalg.norm(a.std(axis=-1), axis=-1) < QUIET_ACCEL_STD
+
+
+HOLD_WINDOWS = 10
+"""Moving windows whose platforms a quiet window takes the majority of (1 s of filter updates at
+10 Hz): one misrouted window at the end of a movement (a runner slowing down) does not decide
+the whole standstill that follows."""
+
+
+@dataclass
+class RoutingMemory:
+    """Per-stream routing: a window with no gait (:func:`quiet_windows`) keeps the platform that
+    the last :data:`HOLD_WINDOWS` windows with one were routed to (their majority; a tie goes to
+    the most recent), because a platform does not change while it stands still and the
+    classifier has nothing to go on there; every other window takes the classifier's choice.
+    Until a stream's first moving window there is nothing to keep, and the classifier decides.
+    Streaming sources (the EKF's) use it; the batch :class:`Router` does not."""
+
+    recent: list[int] = field(default_factory=list)
+
+    def decide(self, x, k: int) -> int:
+        if bool(quiet_windows(x)):
+            if not self.recent:
+                return int(k)
+            votes = {c: self.recent.count(c) for c in self.recent}
+            top = max(votes.values())
+            return next(c for c in reversed(self.recent) if votes[c] == top)
+        self.recent = (self.recent + [int(k)])[-HOLD_WINDOWS:]
+        return int(k)
+
+
 PRESETS = {
-    "paper": {"n_platforms": 2, "channels": (64, 128, 256), "kernel": 7, "pool": 2},
-    "cpu": {"n_platforms": 2, "channels": (16, 32, 64), "kernel": 7, "pool": 2},
+    "paper": {"n_platforms": 2, "channels": (64, 128, 256), "kernel": 7, "pool": 2, "center_horizontal_accel": True},
+    "cpu": {"n_platforms": 2, "channels": (16, 32, 64), "kernel": 7, "pool": 2, "center_horizontal_accel": True},
 }
 
 registry.register(

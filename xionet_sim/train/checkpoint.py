@@ -22,9 +22,12 @@ from ..data.store import atomic_path
 from ..errors import ModelError
 from ..models import registry
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """2: the state_dict holds the input standardisation (``input_norm.mean/std``, see
-:mod:`xionet_sim.models.normalize`). Format 1 checkpoints load with the identity normalisation."""
+:mod:`xionet_sim.models.normalize`). Format 1 checkpoints load with the identity normalisation.
+3: the classifier presets centre the horizontal accelerometer channels of every window
+(``PlatformClassifier.center_horizontal_accel``); older classifier checkpoints were trained
+without it and load with it off."""
 REBUILD_KEYS = ("model", "preset", "overrides", "state_dict")
 
 
@@ -68,7 +71,10 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
     ``meta`` is the checkpoint dict without ``state_dict``.
     """
     payload = read_checkpoint(path, device)
-    model = registry.build(payload["model"], payload["preset"], **payload["overrides"])
+    overrides = dict(payload["overrides"])
+    if payload.get("format", 0) < 3 and payload["model"] == "classifier":
+        overrides.setdefault("center_horizontal_accel", False)  # as it was trained
+    model = registry.build(payload["model"], payload["preset"], **overrides)
     try:
         load_weights(model, payload)
     except RuntimeError as exc:
