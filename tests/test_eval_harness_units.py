@@ -13,7 +13,7 @@ from xionet_sim.eval.report import aggregate, render_markdown, rerender, write_r
 from xionet_sim.eval.suite import SUITE_DIR, load_suite
 
 
-@pytest.mark.parametrize("name", ["quick", "standard", "full", "paper"])
+@pytest.mark.parametrize("name", ["quick", "standard", "sim2real", "full", "paper"])
 def test_shipped_suites_parse(name):
     suite = load_suite(name)
     assert suite.name == name
@@ -26,6 +26,9 @@ def test_shipped_suites_parse(name):
         assert {d.platform for d in suite.sim} == {"pedestrian", "go2", "anymal"}
         train_s = sum(d.sequences * d.duration for d in suite.sim if d.splits[0] > 0)
         assert train_s >= 3600.0  # hours of simulated training data
+    if name == "sim2real":  # every recording left out in turn, pedestrian experts only
+        assert suite.experiments.sim_to_real_loo and suite.experiments.sim_to_real_folds == 0
+        assert {d.platform for d in suite.sim} == {"pedestrian"} and [r.format for r in suite.real] == ["tyrex"]
     if name == "paper":
         assert suite.expert.preset == "paper" and all(b.preset == "paper" for b in suite.baselines)
         assert suite.training.lr == 1e-4 and suite.training.epochs == 100 and suite.training.batch_size == 128

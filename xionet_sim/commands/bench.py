@@ -10,11 +10,11 @@ THREADS_HELP = ("torch intra-op threads for the whole run (default: the suite's 
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="run a benchmark suite (quick, standard, full, paper or a TOML file)",
+    p = sub.add_parser("bench", help="run a benchmark suite (quick, standard, sim2real, full, paper or a TOML file)",
                        description="Generate/read datasets, train the classifier, experts and baselines, score the "
                                    "EKF pipeline and write results.md, results.json and plots. Stages are cached "
                                    "by content under OUT/cache, so a re-run only redoes what changed.")
-    p.add_argument("suite", help="suite name in benchmarks/suites (quick, standard, full, paper) or a path to a .toml file")
+    p.add_argument("suite", help="suite name in benchmarks/suites (quick, standard, sim2real, full, paper) or a path to a .toml file")
     p.add_argument("--out", default=None, help="output directory (default runs/<suite>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
