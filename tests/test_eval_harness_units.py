@@ -241,3 +241,38 @@ def test_lockstep_units_are_fixed_keyed_and_one_bad_sequence_costs_itself(tmp_pa
     rows = [v for _, (kind, v) in out if kind == "row"]
     assert all(r["ate"] == pytest.approx(0.1 * np.sqrt(3)) and r["duration_s"] > 0 for r in rows)
     assert {r["lockstep"] for r in rows} == {B.LOCKSTEP_SEQUENCES, 12 - B.LOCKSTEP_SEQUENCES, 1}
+
+
+def test_scoring_workers_are_forked_under_the_worker_signal_policy(tmp_path):
+    """The scoring pool's workers die of SIGTERM by its default action (``lifecycle.fork_pool``):
+    with the parent's inherited Python handler, a worker blocked in native code outlived
+    ``Pool.terminate`` and hung the suite after its last score."""
+    import os
+    import signal
+
+    from helpers import make_training_store
+
+    from xionet_sim import lifecycle
+    from xionet_sim.eval import benchmark as B
+    from xionet_sim.eval.suite import Experiments, ModelSpec, SimDataset, Suite, Training
+
+    store = make_training_store(tmp_path / "store")
+    ref = B.DataRef("set", store.root, "k", "pedestrian", "sim")
+    seen = tmp_path / "seen"
+    seen.mkdir()
+
+    def runner(seq):
+        default = signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        (seen / f"{os.getpid()}-{seq.name}").write_text(str(default))
+        return B.TrajectoryResult(seq.name, seq.t, seq.gt_p, seq.gt_p, np.ones(len(seq.t), bool)), {}
+
+    tasks = [B.EvalTask("m", [], ref, n, runner, "main") for n in ("tr0", "tr1", "va0")]
+    suite = Suite(name="t", description="", sim=[SimDataset("s", "pedestrian", 2, 10.0, "phone", 1)], real=[],
+                  expert=ModelSpec("xionet", "cpu"), baselines=[], training=Training(), ekf={}, experiments=Experiments())
+    h = B.Harness(suite, tmp_path / "out", log=lambda m: None, progress=False)
+    with lifecycle.supervised():  # as under the command line: the handlers a forked worker inherits
+        out = list(h.evaluate_all(tasks, workers=2))
+    assert [kind for _, (kind, _) in out] == ["row"] * 3
+    marks = {p.name: p.read_text() for p in seen.iterdir()}
+    assert len(marks) == 3 and all(int(k.split("-")[0]) != os.getpid() for k in marks)  # scored in workers
+    assert set(marks.values()) == {"True"}, marks

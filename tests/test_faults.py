@@ -342,6 +342,41 @@ def test_second_ctrl_c_exits_at_once():
         proc.communicate()
 
 
+FORKED_WORKER_STUCK_IN_NATIVE_CODE = """
+import ctypes, os, signal, sys, time
+from xionet_sim import lifecycle
+
+def stuck(_):
+    libc = ctypes.CDLL(None)
+    mutex = ctypes.create_string_buffer(64)  # zeroed: a default (non-recursive) pthread mutex
+    libc.pthread_mutex_lock(mutex)
+    print("stuck", flush=True)
+    libc.pthread_mutex_lock(mutex)  # relocked: blocks in native code, deaf to Python handlers
+
+with lifecycle.supervised():  # the parent's handlers, which a forked worker inherits
+    pool = lifecycle.fork_pool(1)
+    pool.apply_async(stuck, (0,))
+    time.sleep(2.0)
+    t0 = time.monotonic()
+    pool.terminate()
+    pool.join()
+    print("terminated in", round(time.monotonic() - t0, 1), "s", flush=True)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a glibc pthread mutex stands in for native code")
+def test_terminating_a_fork_pool_does_not_wait_for_a_worker_stuck_in_native_code():
+    """A forked worker inherits the parent's Python SIGTERM handler, which never runs while the
+    worker's main thread is blocked in native code: ``Pool.terminate`` then waited forever (the
+    suites' scoring pool hung a ``make demo`` after its last score). ``fork_pool`` workers take
+    SIGTERM's default action."""
+    proc = subprocess.run([sys.executable, "-c", FORKED_WORKER_STUCK_IN_NATIVE_CODE], check=False,
+                          capture_output=True, text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.split("\n")
+    assert lines[0] == "stuck" and lines[1].startswith("terminated in"), proc.stdout
+
+
 def test_dataloader_workers_follow_the_same_policy():
     from xionet_sim import lifecycle
     from xionet_sim.train.config import TrainConfig

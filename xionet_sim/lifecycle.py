@@ -14,9 +14,14 @@ The parent owns interruption; workers never outlive it:
   whatever its mask) is held until the block ends and then raised, so a worker is never
   left half-started with its start-up data unsent.
 * Worker side, :func:`worker_init` (the pool's initializer / ``worker_init_fn``): SIGINT is
-  ignored (the parent decides), the kernel is asked to SIGKILL the worker when its parent
-  dies (Linux ``prctl(PR_SET_PDEATHSIG)``), and a daemon thread polls ``os.getppid()`` as a
-  portable second check (``PARENT_POLL_S``).
+  ignored (the parent decides), SIGTERM and SIGHUP take their default action (the process
+  dies at once), the kernel is asked to SIGKILL the worker when its parent dies (Linux
+  ``prctl(PR_SET_PDEATHSIG)``), and a daemon thread polls ``os.getppid()`` as a portable
+  second check (``PARENT_POLL_S``). The default action matters for forked workers: they
+  inherit the parent's Python handler, which runs only once the main thread is back in the
+  interpreter. A worker blocked in native code (a lock, an OpenMP barrier) never is, so
+  ``Pool.terminate`` waited for it forever (a ``make demo`` that hung after its last score).
+* :func:`fork_pool`: a ``multiprocessing`` pool of forked workers under this policy.
 * :func:`stop_pool`: terminate the workers, shut the executor down (queued work dropped, its
   queues' semaphores released, so the resource tracker has nothing left to clean and exits
   with the parent).
@@ -54,10 +59,13 @@ class Terminated(BaseException):
 # ---- worker side ------------------------------------------------------------------------------
 
 def worker_init(parent_pid: int | None = None) -> None:
-    """First thing a worker runs: ignore SIGINT, die with the parent (prctl + polling)."""
+    """First thing a worker runs: ignore SIGINT, die of SIGTERM and with the parent (prctl + polling)."""
     parent = int(parent_pid) if parent_pid is not None else os.getppid()
     with contextlib.suppress(ValueError, OSError):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for s in _HANDLED:
+            if signal.getsignal(s) is not signal.SIG_IGN:  # nohup's choice stays
+                signal.signal(s, signal.SIG_DFL)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # ignored now: a pending one is dropped
     _set_parent_death_signal(signal.SIGKILL if hasattr(signal, "SIGKILL") else signal.SIGTERM)
@@ -81,6 +89,14 @@ def _watch_parent(parent: int) -> None:
         time.sleep(PARENT_POLL_S)
         if os.getppid() != parent:
             os._exit(1)
+
+
+def fork_pool(processes: int):
+    """``multiprocessing.Pool`` of ``processes`` forked workers that start with :func:`worker_init`
+    (fork, where the work is a closure over state the children only read, e.g. trained models)."""
+    import multiprocessing
+
+    return multiprocessing.get_context("fork").Pool(processes, initializer=worker_init, initargs=(os.getpid(),))
 
 
 def torch_worker_init(worker_id: int) -> None:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import __version__, frames
+from .. import __version__, frames, lifecycle
 from ..config import from_dict, to_dict
 from ..data.store import DatasetStore
 from ..errors import BenchmarkError, XIONetSimError
@@ -466,14 +466,12 @@ class Harness:
         if workers <= 1 or len(pending) <= 1:
             yield from self._in_order(tasks, unit_of, iter(()), set())
             return
-        import multiprocessing
-
         global _FORKED
         _FORKED = (self, tasks)
         try:
             # fork, not spawn: the runners are closures over the trained models; the children
             # only read them and write their own cache folders
-            with multiprocessing.get_context("fork").Pool(min(workers, len(pending))) as pool:
+            with lifecycle.fork_pool(min(workers, len(pending))) as pool:
                 scored = pool.imap(_outcomes_forked, pending)  # in the order of ``pending``
                 yield from self._in_order(tasks, unit_of, scored, {id(u) for u in pending})
         finally:
