@@ -46,7 +46,8 @@ def test_report_written_with_every_piece(tiny_run):
                  "ladder.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     methods = {r["method"] for r in results["rows"]}
-    assert methods == {"X-IONet", "RoNIN-ResNet", *LADDER}  # the oracle ladder runs by default
+    # the oracle ladder runs by default, with every baseline's rung (d): the network alone
+    assert methods == {"X-IONet", "RoNIN-ResNet", "RoNIN-ResNet w/o EKF", *LADDER}
     for r in results["rows"]:
         # a diverged filter is stopped and scored as failed (NaN), never as a finite absurd number
         assert (np.isfinite(r["ate"]) and np.isfinite(r["rte"]) and r["ate"] >= 0) or (
@@ -60,6 +61,11 @@ def test_report_written_with_every_piece(tiny_run):
     md = (out / "results.md").read_text()
     assert "## Main table" in md and "X-IONet" in md and "Metric definitions" in md
     assert "## Oracle ladder" in md and "the largest step is rung" in md and "## EKF update counts" in md
+    versus = {r["method"]: r for r in saved["statistics"]["ekf_vs_network_only"]}
+    assert set(versus) == {"X-IONet", "RoNIN-ResNet"} and all(r["pairs"] == 1 for r in versus.values())
+    alone = next(r for r in results["rows"] if r["method"] == "RoNIN-ResNet w/o EKF")
+    assert versus["RoNIN-ResNet"]["network_only_ate"] == pytest.approx(alone["ate"])
+    assert alone["group"] == "network_only" and "## The EKF against the network alone, per model" in md
     for rung in LADDER[:3]:  # (a0), (a1) and (a) on every simulated test sequence
         oracle = [r for r in results["rows"] if r["method"] == rung]
         assert oracle and all(r["ekf"]["accepted"] > 0 and not r["ekf"]["diverged"] for r in oracle), rung

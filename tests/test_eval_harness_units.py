@@ -276,3 +276,25 @@ def test_scoring_workers_are_forked_under_the_worker_signal_policy(tmp_path):
     marks = {p.name: p.read_text() for p in seen.iterdir()}
     assert len(marks) == 3 and all(int(k.split("-")[0]) != os.getpid() for k in marks)  # scored in workers
     assert set(marks.values()) == {"True"}, marks
+
+
+def test_the_ekf_is_judged_against_each_models_own_network_alone():
+    """Rung (e) against rung (d) per model: X-IONet's network-only rows are "w/o EKF", a
+    baseline's "<name> w/o EKF"; the report names where the EKF is worse on average."""
+    from xionet_sim.eval.report import NETWORK_ONLY_GROUP, ekf_against_network_only, ekf_against_network_only_lines
+
+    def row(method, group, seq, ate):
+        return {"method": method, "group": group, "dataset": "d", "sequence": seq, "ate": ate, "rte": ate}
+
+    rows = []
+    for k in range(6):
+        rows += [row("X-IONet", "main", f"s{k}", 1.0 + 0.1 * k), row("w/o EKF", "ablation", f"s{k}", 2.0 + 0.1 * k),
+                 row("TLIO", "main", f"s{k}", 3.0), row("TLIO w/o EKF", NETWORK_ONLY_GROUP, f"s{k}", 2.5 + 0.01 * k)]
+    rows.append(row("RoNIN-ResNet", "main", "s0", 1.0))  # no network-only rows: not compared
+    recs = {r["method"]: r for r in ekf_against_network_only(rows)}
+    assert set(recs) == {"X-IONet", "TLIO"}
+    assert recs["X-IONet"]["wins"] == 6 and recs["X-IONet"]["network_only_ate"] == pytest.approx(2.25)
+    assert recs["TLIO"]["losses"] == 6 and recs["TLIO"]["mean_diff"] == pytest.approx(0.475)
+    text = "\n".join(ekf_against_network_only_lines(list(recs.values())))
+    assert "worse on average than the network alone for: TLIO on d (+0.48 m, significant)" in text
+    assert "X-IONet on d" not in text.split("worse on average")[1]

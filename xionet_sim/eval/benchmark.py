@@ -42,7 +42,7 @@ from .pipeline import (
     run_network_only,
     run_oracle,
 )
-from .report import LADDER, RUNG_A, RUNG_A0, RUNG_A1
+from .report import LADDER, NETWORK_ONLY_GROUP, RUNG_A, RUNG_A0, RUNG_A1, network_only_title
 from .suite import ModelSpec, Suite
 
 QUADRUPED_ROBOTS = ("go2", "anymal")
@@ -900,6 +900,13 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             return traj, {"attitude": traj.extra["attitude"]}
         return run
 
+    def single_network_only_runner(tm: TrainedModel):
+        """Rung (d) of one model: its displacements integrated with the device attitude, no EKF."""
+        def run(seq):
+            traj = run_network_only(seq, tm.model)
+            return traj, {"attitude": traj.extra["attitude"]}
+        return run
+
     methods: list[tuple[str, list, object, str]] = []  # (title, key parts, runner, group)
     xio_key = [classifier.key if classifier else None] + [experts[p].key for p in platforms]
     methods.append(("X-IONet", xio_key, routed_runner(experts), "main"))
@@ -913,6 +920,8 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             methods.append(("w/o EKF", xio_key, network_only_runner(experts), "ablation"))
     for title, tm in baselines.items():
         methods.append((title, [tm.key], single_runner(tm), "main"))
+        if exp.oracle_ladder:  # every model's rung (d), so the EKF is judged against it per model
+            methods.append((network_only_title(title), [tm.key], single_network_only_runner(tm), NETWORK_ONLY_GROUP))
     if "no_ekf" in exp.ablations:
         methods.append(("w/o EKF", xio_key, network_only_runner(experts), "ablation"))
     for title, ex in variants.items():

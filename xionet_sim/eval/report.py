@@ -51,6 +51,53 @@ LADDER_CAUSE = {
 """What the step up to a rung adds, from the rung below it (the first is judged against zero)."""
 
 
+NETWORK_ONLY_GROUP = "network_only"
+"""Rows of the baselines' rung (d): each model's displacements integrated with the device
+attitude, no EKF (X-IONet's are the ``"w/o EKF"`` rows)."""
+
+
+def network_only_title(method: str) -> str:
+    """The method name of ``method``'s network-only rows (rung d)."""
+    return "w/o EKF" if method == "X-IONet" else f"{method} w/o EKF"
+
+
+def ekf_against_network_only(rows: list[dict]) -> list[dict]:
+    """Every main-table method's EKF run (rung e) against its own network-only run (rung d), per
+    dataset: ATE of both, wins (the EKF lower) and the paired Wilcoxon p over shared sequences."""
+    main = aggregate(rows, "main")
+    bare = {**aggregate(rows, "ablation"), **aggregate(rows, NETWORK_ONLY_GROUP)}
+    out = []
+    for method, per in main.items():
+        alone = bare.get(network_only_title(method), {})
+        for ds, cell in per.items():
+            if ds not in alone:
+                continue
+            cmp = stats.paired_comparison(cell["per_sequence"]["ate"], alone[ds]["per_sequence"]["ate"])
+            out.append({"method": method, "dataset": ds, "ekf_ate": cell["ate"], "network_only_ate": alone[ds]["ate"],
+                        **cmp})
+    return out
+
+
+def ekf_against_network_only_lines(records: list[dict]) -> list[str]:
+    if not records:
+        return []
+    lines = ["## The EKF against the network alone, per model (rung e vs rung d; ATE, metres)", "",
+             ("Network alone: the model's displacements integrated with the device's own attitude. Wins: "
+              "sequences where the EKF is lower; p: paired two-sided Wilcoxon over shared sequences."), "",
+             "| method | dataset | EKF | network alone | wins / losses | Wilcoxon p |", "|---|---|---:|---:|---:|---:|"]
+    for r in records:
+        p = "—" if r["p"] is None else f"{r['p']:.3g}"
+        lines.append(f"| {r['method']} | {r['dataset']} | {_fmt(r['ekf_ate'])} | {_fmt(r['network_only_ate'])} | "
+                     f"{r['wins']} / {r['losses']} | {p} |")
+    worse = [r for r in records if math.isfinite(r["mean_diff"]) and r["mean_diff"] > 0]
+    lines += ["", ("The EKF is better on average for every model on every dataset." if not worse else
+                   "The EKF is worse on average than the network alone for: " + ", ".join(
+                       f"{r['method']} on {r['dataset']} (+{r['mean_diff']:.2f} m"
+                       + (", significant" if r["p"] is not None and r["p"] < stats.ALPHA else ", not significant")
+                       + ")" for r in worse) + "."), ""]
+    return lines
+
+
 def step_cause(rung: dict, below: dict | None) -> str:
     """:data:`LADDER_CAUSE` of ``rung`` given the rung present below it: (a) straight above (a0)
     adds all of the IMU's errors, (a) with nothing below is the filter and its sensor together."""
@@ -283,7 +330,8 @@ def statistics(rows: list[dict]) -> dict:
     return {"seeds": seed_spread(rows),"interval": {"kind": "percentile bootstrap over test sequences", "confidence": stats.CONFIDENCE,
                          "resamples": stats.BOOTSTRAP_RESAMPLES, "seed": stats.BOOTSTRAP_SEED},
             "test": "two-sided Wilcoxon signed-rank on per-sequence paired differences (scipy.stats.wilcoxon)",
-            "alpha": stats.ALPHA, "main": cells, "paired": paired, "best": best}
+            "alpha": stats.ALPHA, "main": cells, "paired": paired, "best": best,
+            "ekf_vs_network_only": ekf_against_network_only(rows)}
 
 
 def method_models(results: dict, method: str) -> list[str]:
@@ -472,6 +520,7 @@ def render_markdown(results: dict) -> str:
                 cause = step_cause(w[0], w[2])
                 lines.append(f"- {ds}: the largest step is rung {w[0]['method']!r} (+{w[1]:.2f} m ATE): {cause}.")
         lines += [""]
+    lines += ekf_against_network_only_lines(ekf_against_network_only(rows))
     ekf_rows = [r for r in first_seed_rows(results) if isinstance(r.get("ekf"), dict)]
     if ekf_rows:
         lines += ["## EKF update counts (summed over test sequences)", "",
