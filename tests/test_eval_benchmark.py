@@ -66,6 +66,8 @@ def test_report_written_with_every_piece(tiny_run):
     alone = next(r for r in results["rows"] if r["method"] == "RoNIN-ResNet w/o EKF")
     assert versus["RoNIN-ResNet"]["network_only_ate"] == pytest.approx(alone["ate"])
     assert alone["group"] == "network_only" and "## The EKF against the network alone, per model" in md
+    assert all(m["chosen_epoch"] == 0 for m in results["models"].values())  # one epoch: the first
+    assert "| chosen epoch |" in md
     for rung in LADDER[:3]:  # (a0), (a1) and (a) on every simulated test sequence
         oracle = [r for r in results["rows"] if r["method"] == rung]
         assert oracle and all(r["ekf"]["accepted"] > 0 and not r["ekf"]["diverged"] for r in oracle), rung

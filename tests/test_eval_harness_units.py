@@ -298,3 +298,13 @@ def test_the_ekf_is_judged_against_each_models_own_network_alone():
     text = "\n".join(ekf_against_network_only_lines(list(recs.values())))
     assert "worse on average than the network alone for: TLIO on d (+0.48 m, significant)" in text
     assert "X-IONet on d" not in text.split("worse on average")[1]
+
+
+def test_the_training_table_shows_the_epoch_the_checkpoint_holds():
+    """Not the history's lowest validation error: TLIO's best.pt is never a detached epoch."""
+    from xionet_sim.eval.report import chosen_epoch_row
+
+    hist = [{"epoch": k, "val_disp_error_m": v, "val_loss": 1.0} for k, v in enumerate([0.9, 0.6, 0.8, 0.7])]
+    assert chosen_epoch_row(hist, 3)["val_disp_error_m"] == 0.7
+    assert chosen_epoch_row(hist, None)["epoch"] == 1  # older results: the monitor's minimum
+    assert chosen_epoch_row([], None) is None and chosen_epoch_row(hist, 9) is None

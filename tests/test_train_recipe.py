@@ -125,6 +125,19 @@ def test_tlio_variance_detach_is_relative_to_the_epochs(training_store, tmp_path
         _config(training_store, tlio_detach_fraction=1.5)
 
 
+def test_best_checkpoint_never_comes_from_an_epoch_with_the_variance_detached(training_store, tmp_path):
+    """A detached epoch's covariance head is as initialised (sigma = 1 m on every window): in the
+    quick suite TLIO's best validation displacement error fell in such an epoch, and the EKF then
+    fused a constant 1 m sigma. The learning rate here makes the early epochs the better ones."""
+    result = train(_config(training_store, model="tlio", loss="tlio_nll", epochs=4, tlio_detach_fraction=0.5,
+                           lr=3e-3, scheduler="cosine"), tmp_path / "t", progress=False)
+    values = [r["val_disp_error_m"] for r in result.history]
+    best = read_checkpoint(result.checkpoint)["epoch"]
+    assert best >= 2 and result.best_score == min(values[2:])
+    assert _Objective("regressor", "tlio_nll", {}, 10).first_candidate_epoch(10) == 9  # all detached: the last
+    assert _Objective("regressor", "huber_gaussian", {}, 5).first_candidate_epoch(10) == 0
+
+
 def _suite_refuses(tmp_path, lines: str, match: str) -> None:
     """A minimal suite (one Go2 set, an X-IONet expert) plus ``lines`` after its [expert] table
     is refused at load time with an error that names ``match``."""

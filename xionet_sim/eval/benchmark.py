@@ -85,6 +85,7 @@ class TrainedModel:
     seconds: float
     history: list = field(default_factory=list)
     threads: int | None = None  # intra-op threads it trained with (None: not recorded, an older cache)
+    chosen_epoch: int | None = None  # the epoch best.pt holds (its checkpoint's own record)
 
 
 @dataclass
@@ -425,11 +426,11 @@ class Harness:
             done = self.cache.finish("train", key, {"label": label, **meta})
         elif not quiet:
             self.log(f"[train] {label}: cached")
-        model, _ = load_checkpoint(d / done["checkpoint"], "cpu")
+        model, meta = load_checkpoint(d / done["checkpoint"], "cpu")
         model.eval()
         fixed = None if done["fixed_cov"] is None else np.asarray(done["fixed_cov"])
         tm = TrainedModel(label, key, d / done["checkpoint"], model, fixed, done["seconds"], done.get("history", []),
-                          done.get("threads"))
+                          done.get("threads"), meta.get("epoch"))
         self.models[label] = tm
         return tm
 
@@ -996,6 +997,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         "platforms": platforms,
         "models": {label: {"seconds": m.seconds, "threads": m.threads, "checkpoint": str(m.checkpoint.relative_to(h.out)),
                            "fixed_covariance": m.fixed_cov is not None, "history": m.history,
+                           "chosen_epoch": m.chosen_epoch,
                            "parameters": count_parameters(m.model), "flops_per_window": flops_per_window(m.model)}
                    for label, m in h.models.items()},
         "method_models": {"X-IONet": ([classifier.label] if classifier else []) + [experts[p].label for p in platforms],

@@ -452,6 +452,17 @@ def _workers_text(results: dict) -> str:
     return f"; {workers} workers trained models and scored sequences side by side, {threads} thread(s) each"
 
 
+def chosen_epoch_row(history: list[dict], chosen_epoch: int | None) -> dict | None:
+    """The history row of the epoch ``best.pt`` holds: the checkpoint's own record where the run
+    has it; else (older results) the lowest validation displacement error for a regressor, the
+    lowest validation loss otherwise (the trainer's default monitor)."""
+    if chosen_epoch is not None:
+        return next((h for h in history if h.get("epoch") == chosen_epoch), None)
+    monitor = "val_disp_error_m" if any(h.get("val_disp_error_m") is not None for h in history) else "val_loss"
+    return min((h for h in history if h.get(monitor) is not None and math.isfinite(h[monitor])),
+               key=lambda h: h[monitor], default=None)
+
+
 def render_markdown(results: dict) -> str:
     rows = results["rows"]
     suite = results["suite"]
@@ -566,21 +577,19 @@ def render_markdown(results: dict) -> str:
             lines.append(f"| {r['loss']} | {r['platform']} | {r['windows']} | {cov} | {r['mean_nees']:.2f} |")
         lines += [""]
     if results.get("models"):
-        header = "| model | seconds | epochs | val loss | val displacement error (m) | val accuracy |"
-        lines += ["## Training (the epoch each checkpoint was chosen from)", "", header, "|---|---:|---:|---:|---:|---:|"]
+        header = "| model | seconds | epochs | chosen epoch | val loss | val displacement error (m) | val accuracy |"
+        lines += ["## Training (the epoch each checkpoint was chosen from)", "", header,
+                  "|---|---:|---:|---:|---:|---:|---:|"]
         for label, m in results["models"].items():
             hist = [h for h in (m.get("history") or []) if isinstance(h, dict)]
-            # the epoch the checkpoint was chosen from: lowest validation displacement error for a
-            # regressor (what ATE rewards, the trainer's monitor), lowest validation loss otherwise
-            monitor = "val_disp_error_m" if any(h.get("val_disp_error_m") is not None for h in hist) else "val_loss"
-            best = min((h for h in hist if h.get(monitor) is not None and math.isfinite(h[monitor])),
-                       key=lambda h: h[monitor], default=None)
+            best = chosen_epoch_row(hist, m.get("chosen_epoch"))
 
             def cell(key, fmt, best=best):
                 value = None if best is None else best.get(key)
                 return "—" if value is None or not math.isfinite(value) else format(value, fmt)
 
-            lines.append(f"| {label} | {m['seconds']:.0f} | {len(hist)} | {cell('val_loss', '.3g')} | "
+            chosen = "—" if best is None else str(int(best["epoch"]) + 1)
+            lines.append(f"| {label} | {m['seconds']:.0f} | {len(hist)} | {chosen} | {cell('val_loss', '.3g')} | "
                          f"{cell('val_disp_error_m', '.3f')} | {cell('val_accuracy', '.4f')} |")
         lines += [""]
     lines += ["## Metric definitions", ""]

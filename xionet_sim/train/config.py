@@ -51,7 +51,8 @@ class TrainConfig:
         loss_params: keyword arguments of the loss (``delta``, ``lam``).
         tlio_detach_fraction: share of ``epochs`` (rounded to whole epochs) during which
             ``tlio_nll`` detaches the variance; 0.1 is TLIO's 10 of the paper's 100 epochs, and a
-            10-epoch run then trains the covariance head from its second epoch.
+            10-epoch run then trains the covariance head from its second epoch. Epochs with the
+            variance detached are not candidates for ``best.pt`` (their covariance head is untrained).
         optimizer: only ``"adam"`` (the paper's). lr 1e-4, weight_decay 0, batch_size 128,
             epochs 100: the paper's.
         monitor: what picks ``best.pt`` and drives early stopping and the plateau schedule:

@@ -225,6 +225,12 @@ class _Objective:
             kw["detach_var"] = epoch < self.detach_epochs
         return self.fn(out, batch["y"], **kw)
 
+    def first_candidate_epoch(self, epochs: int) -> int:
+        """The first epoch whose weights may become ``best.pt``: not one whose variance is still
+        detached (its covariance head is as initialised, sigma = 1 m on every window, and the EKF
+        would fuse that), unless no epoch is left after the detached ones."""
+        return min(self.detach_epochs, epochs - 1) if self.loss_name == "tlio_nll" else 0
+
     def metrics(self, out, batch) -> dict[str, float]:
         """Sums over the batch (divided by counts by the caller)."""
         if self.task == "classifier":
@@ -371,10 +377,11 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
             scheduler.step(monitored)
         elif scheduler is not None and per_step is None:
             scheduler.step()
-        improved = monitored < state["best_score"]
+        candidate = epoch >= objective.first_candidate_epoch(config.epochs)
+        improved = candidate and monitored < state["best_score"]
         if improved:
             state.update(best_score=monitored, best_epoch=epoch, bad_epochs=0)
-        else:
+        elif candidate:
             state["bad_epochs"] += 1
         if config.patience and state["bad_epochs"] >= config.patience:
             state["stopped_early"] = True
