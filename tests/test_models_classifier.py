@@ -206,6 +206,13 @@ class SignClassifier(nn.Module):
         return nn.functional.one_hot(k, 4).float() * scale[:, None]
 
 
+class TwoWayClassifier(nn.Module):
+    """Logits that pick platform (x[:, 0, 0] > 0) of 2."""
+
+    def forward(self, x):
+        return nn.functional.one_hot((x[:, 0, 0] > 0).long(), 2).float() * 5.0
+
+
 class ConstExpert(nn.Module):
     def __init__(self, value: float):
         super().__init__()
@@ -280,3 +287,23 @@ def test_routing_memory_keeps_the_moving_majority_through_a_standstill():
     for _ in range(HOLD_WINDOWS):
         mem.decide(walk, 1)
     assert mem.recent == [1] * HOLD_WINDOWS and mem.decide(still, 0) == 1  # only the last HOLD_WINDOWS count
+
+
+def test_a_stream_router_holds_the_platform_through_quiet_windows_across_calls():
+    """``Router(stream=True)`` routes a sequence's network-only windows as the EKF's sources do:
+    quiet windows keep the recent moving platform, also across the batches of one stream."""
+    rng = np.random.default_rng(5)
+    walk1 = torch.from_numpy(gait_window("pedestrian", rng))
+    walk1[0, 0] = 1.0  # TwoWayClassifier: platform 1
+    walk0 = walk1.clone()
+    walk0[0, 0] = -1.0  # platform 0
+    still = torch.full((6, 200), 0.01)  # quiet; x[0, 0] > 0: the classifier says platform 1
+    names = ["a", "b"]
+    experts = {n: ConstExpert(float(i + 1)) for i, n in enumerate(names)}
+    first, second = torch.stack([walk0, walk0, still]), torch.stack([still, walk1, still])
+    assert Router(TwoWayClassifier(), experts, names)(first)["platform"].tolist() == [0, 0, 1]
+    stream = Router(TwoWayClassifier(), experts, names, stream=True)
+    assert stream(first)["platform"].tolist() == [0, 0, 0]
+    out = stream(second)  # the next batch of the same stream: the memory carries over
+    assert out["platform"].tolist() == [0, 1, 0]  # the majority of the moving (0, 0, 1)
+    assert torch.allclose(out["disp"][0], torch.full((3,), 1.0) + second[0, 3, :3])  # expert "a"

@@ -883,7 +883,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         model of ``ex`` on every window, no classifier)."""
         def run(seq):
             model = next(iter(ex.values())).model if classifier is None or not routed else Router(
-                classifier.model, {p: m.model for p, m in ex.items()}, platforms)
+                classifier.model, {p: m.model for p, m in ex.items()}, platforms, stream=True)
             starts, X, R_yaw, _ = network_only_windows(seq, attitude=true_attitude)
             traj = integrate_displacements(seq, starts, predict_displacements(X, model), R_yaw,
                                            {"attitude": "ground_truth"})
@@ -896,7 +896,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                 (only,) = ex.values()
                 traj = run_network_only(seq, only.model)
             else:
-                router = Router(classifier.model, {p: m.model for p, m in ex.items()}, platforms)
+                router = Router(classifier.model, {p: m.model for p, m in ex.items()}, platforms, stream=True)
                 traj = run_network_only(seq, router)
             return traj, {"attitude": traj.extra["attitude"]}
         return run

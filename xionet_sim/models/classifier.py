@@ -78,10 +78,15 @@ class Router(nn.Module):
     argmax expert (there is no better guess), but flagged: the output's ``"low_confidence"``
     [B] bool tensor is True for them, so a caller (the EKF pipeline) can inflate their
     covariance or skip their update. With ``min_confidence=0`` nothing is flagged.
+
+    ``stream``: the windows of successive calls are one stream's, in order (a sequence's
+    network-only windows); a window with no gait then keeps the recent moving windows' platform
+    (:class:`RoutingMemory`), as the EKF's sources route, so the network-only rungs and the
+    pipeline route alike. Build one router per stream.
     """
 
     def __init__(self, classifier: nn.Module, experts: dict[str, nn.Module], platforms: Sequence[str],
-                 min_confidence: float = 0.0):
+                 min_confidence: float = 0.0, stream: bool = False):
         super().__init__()
         platforms = list(platforms)
         missing = [p for p in platforms if p not in experts]
@@ -93,6 +98,7 @@ class Router(nn.Module):
         self.experts = nn.ModuleDict({p: experts[p] for p in platforms})
         self.platforms = platforms
         self.min_confidence = float(min_confidence)
+        self.memory = RoutingMemory() if stream else None
 
     @torch.no_grad()
     def route(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -106,6 +112,10 @@ class Router(nn.Module):
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         index, confidence, probs = self.route(x)
+        if self.memory is not None:
+            windows = x.detach().cpu().numpy()
+            index = torch.tensor([self.memory.decide(w, int(k)) for w, k in zip(windows, index.tolist())],
+                                 dtype=index.dtype, device=index.device)
         out: dict[str, torch.Tensor] = {}
         for k, name in enumerate(self.platforms):
             mask = index == k
@@ -153,7 +163,7 @@ class RoutingMemory:
     the most recent), because a platform does not change while it stands still and the
     classifier has nothing to go on there; every other window takes the classifier's choice.
     Until a stream's first moving window there is nothing to keep, and the classifier decides.
-    Streaming sources (the EKF's) use it; the batch :class:`Router` does not."""
+    Streaming sources (the EKF's) use it, and a :class:`Router` built with ``stream=True``."""
 
     recent: list[int] = field(default_factory=list)
 
