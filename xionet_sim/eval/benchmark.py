@@ -890,21 +890,16 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             return traj, {"attitude": "ground_truth"}
         return run
 
-    def network_only_runner(ex: dict[str, TrainedModel]):
+    def network_only_runner(ex: dict[str, TrainedModel], routed: bool = True):
+        """Rung (d): the displacements integrated with the device attitude, no EKF (``routed=False``:
+        the one model of ``ex`` on every window, no classifier)."""
         def run(seq):
-            if classifier is None:
+            if classifier is None or not routed:
                 (only,) = ex.values()
                 traj = run_network_only(seq, only.model)
             else:
                 router = Router(classifier.model, {p: m.model for p, m in ex.items()}, platforms, stream=True)
                 traj = run_network_only(seq, router)
-            return traj, {"attitude": traj.extra["attitude"]}
-        return run
-
-    def single_network_only_runner(tm: TrainedModel):
-        """Rung (d) of one model: its displacements integrated with the device attitude, no EKF."""
-        def run(seq):
-            traj = run_network_only(seq, tm.model)
             return traj, {"attitude": traj.extra["attitude"]}
         return run
 
@@ -922,7 +917,8 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     for title, tm in baselines.items():
         methods.append((title, [tm.key], single_runner(tm), "main"))
         if exp.oracle_ladder:  # every model's rung (d), so the EKF is judged against it per model
-            methods.append((network_only_title(title), [tm.key], single_network_only_runner(tm), NETWORK_ONLY_GROUP))
+            methods.append((network_only_title(title), [tm.key], network_only_runner({title: tm}, routed=False),
+                            NETWORK_ONLY_GROUP))
     if "no_ekf" in exp.ablations:
         methods.append(("w/o EKF", xio_key, network_only_runner(experts), "ablation"))
     for title, ex in variants.items():
