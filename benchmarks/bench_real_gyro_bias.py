@@ -38,19 +38,19 @@ def residual_bias(seq) -> dict | None:
         return None
     q = seq.gt_q
     ok = np.isfinite(q).all(axis=1) & (seq.gt_valid if seq.gt_valid is not None else True)
-    R = frames.to_scipy(np.where(ok[:, None], q, [1.0, 0.0, 0.0, 0.0]))
+    q = np.where(ok[:, None], q, [1.0, 0.0, 0.0, 0.0])
     h = max(1, round(0.5 * SPAN_S * seq.rate_hz))
     i = np.arange(h, len(q) - h)
     i = i[ok[i - h] & ok[i + h]]
     if len(i) < 100:
         return None
-    w_gt = (R[i - h].inv() * R[i + h]).as_rotvec() / (seq.t[i + h] - seq.t[i - h])[:, None]
+    w_gt = frames.body_rates(q, seq.t, 2 * h)[i - h]  # centred on sample i
     c = np.cumsum(np.vstack([np.zeros(3), seq.gyro]), axis=0)
     w_imu = (c[i + h] - c[i - h]) / (2 * h)
     A = np.hstack([w_gt, np.ones((len(i), 1))])
     X, *_ = np.linalg.lstsq(A, w_imu, rcond=None)
     b, M = X[3], X[:3].T
-    vertical = R[i].apply(b)[:, 2]
+    vertical = frames.to_scipy(q[i]).apply(b)[:, 2]
     return {"bias": b, "vertical": float(vertical.mean()), "resid": float((w_imu - A @ X).std(axis=0).max()),
             "misfit": float(np.abs(M - np.eye(3)).max()), "samples": len(i)}
 

@@ -46,8 +46,7 @@ def reader_checks(seq) -> dict:
     f_phone = np.interp(t, seq.t, _lowpass(np.linalg.norm(seq.accel, axis=1), fs))
     q = np.full((len(ok), 4), np.nan)
     q[ok] = frames.rotmat_to_quat(m["R"][ok])
-    rot = frames.to_scipy(np.nan_to_num(interp_quaternions(t, q, t, valid=ok), nan=1.0))
-    w_rb = (rot[:-1].inv() * rot[1:]).as_rotvec() * MOCAP_RATE
+    w_rb = frames.body_rates(np.nan_to_num(interp_quaternions(t, q, t, valid=ok), nan=1.0), t)
     w_rb = _lowpass(np.vstack([w_rb, w_rb[-1]]), MOCAP_RATE)
     w_phone = np.stack([np.interp(t, seq.t, _lowpass(seq.gyro[:, j], fs)) for j in range(3)], axis=1)
     # well-tracked, away from lost frames and the ends
@@ -371,8 +370,7 @@ def test_real_ios_gyro_bias_agrees_with_the_motion_capture(tyrex_root):
         removed = np.array(seq.meta["gyro_bias_removed"])
         assert 0.05 < np.linalg.norm(removed) < 0.3, seq.name
         ok = seq.valid[:-1] & seq.valid[1:]
-        R = frames.to_scipy(np.where(seq.valid[:, None], np.nan_to_num(seq.gt_q), [1.0, 0.0, 0.0, 0.0]))
-        w_gt = (R[:-1].inv() * R[1:]).as_rotvec() / np.diff(seq.t)[:, None]
+        w_gt = frames.body_rates(np.where(seq.valid[:, None], np.nan_to_num(seq.gt_q), [1.0, 0.0, 0.0, 0.0]), seq.t)
         # the mean: a per-sample median of rates differentiated from 60 Hz mocap is skewed by
         # the fast swing of running (RunningPocket: 0.11 on y, against a mean of 0.017)
         left = (0.5 * (seq.gyro[:-1] + seq.gyro[1:]) - w_gt)[ok].mean(axis=0)

@@ -171,3 +171,18 @@ def test_heading_jacobian_matches_finite_differences():
                   - frames.heading_of(Rotation.from_rotvec(-d).as_matrix() @ R)) / (2 * e)
             assert abs(np.angle(np.exp(1j * fd * 2 * e)) / (2 * e) - J[k]) < 1e-5
     assert rng is not None
+
+
+def test_body_rates_read_a_constant_rotation_in_the_body_frame():
+    """A body spinning at a constant body-frame rate about a tilted axis: every span, short or
+    long, reads that rate (a world-frame rate would differ once the axis is not vertical)."""
+    w = np.array([0.3, -1.2, 2.0])
+    t = np.cumsum(np.r_[0.0, np.full(199, 0.005)])
+    tilt = Rotation.from_rotvec([0.4, 0.0, 0.0])
+    q = frames.from_scipy(tilt * Rotation.from_rotvec(np.outer(t, w)))
+    np.testing.assert_allclose(frames.body_rates(q, t), np.tile(w, (199, 1)), atol=1e-9)
+    np.testing.assert_allclose(frames.body_rates(q, t, lag=10), np.tile(w, (190, 1)), atol=1e-9)
+    t_bad = t.copy()
+    t_bad[5] = t_bad[4]  # a repeated timestamp: NaN, not inf
+    r = frames.body_rates(q, t_bad)
+    assert np.isnan(r[4]).all() and np.isfinite(np.delete(r, 4, axis=0)).all()

@@ -101,6 +101,17 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
 
 
+def body_rates(q_wxyz: np.ndarray, t: np.ndarray, lag: int = 1) -> np.ndarray:
+    """Mean angular rate in the body frame between samples ``k`` and ``k + lag``, (n - lag, 3),
+    rad/s: ``log(R_k^T R_{k+lag}) / (t_{k+lag} - t_k)`` for world-from-body quaternions. This is
+    what a gyro averaged over the same span reads, so it is how a stream is checked against a
+    ground-truth or estimated attitude. Spans whose time does not increase give NaN."""
+    R = to_scipy(np.asarray(q_wxyz, dtype=float))
+    t = np.asarray(t, dtype=float)
+    dt = t[lag:] - t[:-lag]
+    return (R[:-lag].inv() * R[lag:]).as_rotvec() / np.where(dt > 0, dt, np.nan)[:, None]
+
+
 def yaw_of(R: np.ndarray) -> np.ndarray:
     """Heading angle (rad) of world-from-body rotations: the angle of the body x axis
     projected on the world xy plane (ZYX Euler yaw)."""

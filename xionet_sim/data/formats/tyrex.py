@@ -224,8 +224,7 @@ def attitude_gyro_bias(t_gyr: np.ndarray, gyr: np.ndarray, t_ori: np.ndarray, q_
     (world-from-sensor, so ``log(R_k^T R_k+1) / dt`` is the rate in the sensor frame). The
     median keeps the estimate off the attitude filter's fast corrections."""
     dt = np.diff(t_ori)
-    R = frames.to_scipy(q_ori)
-    w_att = (R[:-1].inv() * R[1:]).as_rotvec() / np.where(dt > 0, dt, np.inf)[:, None]
+    w_att = frames.body_rates(q_ori, t_ori)
     t_mid = 0.5 * (t_ori[:-1] + t_ori[1:])
     use = (dt > 0) & (t_mid >= t_gyr[0]) & (t_mid <= t_gyr[-1])
     if use.sum() < 10:
