@@ -8,12 +8,11 @@ effect of the two is measured in one run.
 
     python benchmarks/bench_quadruped_realism.py --sequences 3 --legacy
 
-Where it stands (2026-12-17, seeds 0-2): 4 of 7 figures. The misses are |accel| p95 (-29 %), |gyro|
-p50 (-27 %) and the dominant frequency (5.8 against 4.0 Hz). That frequency is twice the gait
-frequency, so a match needs a trot cycle of at least 0.40 s against the Go2's 0.36 s. This
-controller holds that cycle only with extra attitude terms, and then some trots hop at 0.9-1.5
-m/s. The attempt and its numbers are on the branch ``wip/quadruped-trot-period`` (with a
-compliant IMU-mount model); a force-based stance controller is the likely fix.
+Where it stands (2026-12-22, ``--sequences 5``): 7 of 7 figures within 25 % on seeds 0-4 and
+100-104, 6 of 7 on 200-204 (dominant frequency +27 %). Before the trot cycle went from 0.36 to
+0.42 s (with attitude terms that hold it), the stance bob and the compliant IMU mount
+(``sim/mount.py``) it was 4 of 7: |accel| p95 -29 %, |gyro| p50 -27 %, 5.8 against 4.0 Hz.
+``tests/test_quadruped_realism.py`` checks the seeds 0-4 set.
 """
 
 from __future__ import annotations

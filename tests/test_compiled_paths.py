@@ -31,7 +31,8 @@ def test_leg_kernel_compiled_equals_interpreted():
         tg0, lift0 = c.nominal + rng.normal(0, 0.02, (4, 3)), c.nominal + rng.normal(0, 0.02, (4, 3))
         vx, vy, wz = rng.normal(0, 0.5, 3)
         scal = [vx, vy, wz, 0.005, 0.1, c.height, 0.02, -0.01, 0.08, 0.01, -0.02, 0.5, 0.08, 0.05,
-                sim.spec.thigh_length, sim.spec.calf_length, 0.05, -0.03, 0.998, float(rng.choice([0.0, 40.0]))]
+                sim.spec.thigh_length, sim.spec.calf_length, 0.05, -0.03, 0.998, float(rng.choice([0.0, 40.0])),
+                float(rng.choice([0.0, 0.0075]))]  # load feed-forward off/on, stance bob off/on
         outs = []
         for fn in (gait._legs, gait._legs.py_func):
             tg, lift, ctrl = tg0.copy(), lift0.copy(), np.zeros_like(phys.data.ctrl)

@@ -45,14 +45,18 @@ def test_observation_is_the_imu_and_info_the_ground_truth():
     assert obs.shape == (10, 6) and obs.dtype == np.float32
     # standing: gravity reaction in the accelerometer, no rotation
     np.testing.assert_allclose(np.linalg.norm(obs[:, 3:], axis=1), 9.81, atol=0.05)
+    forces = []
     for _ in range(40):
         obs, reward, terminated, truncated, info = env.step(np.array([0.8, 0.0, 0.0], dtype=np.float32))
+        forces.append(frames.rotate(info["gt_q"], obs[:, 3:].astype(float)))
     assert not terminated and not truncated and reward <= 0.0
     assert info["gt_p"].shape == (10, 3) and info["contacts"].shape == (10, 4)
     assert info["gt_p"][-1, 0] > 0.5  # it walked forward
-    # the observed specific force is the IMU's, expressed in its own frame (ideal preset)
-    f_world = frames.rotate(info["gt_q"], obs[:, 3:].astype(float))
-    assert abs(f_world[:, 2].mean() - 9.81) < 3.0
+    # the observed specific force is the IMU's, expressed in its own frame (ideal preset): over
+    # the last second (about two trot cycles) its world-vertical part averages to gravity; one
+    # 50 ms step of a trot can be 4 m/s^2 off
+    f_world = np.concatenate(forces[-20:])
+    assert abs(f_world[:, 2].mean() - 9.81) < 0.5
     np.testing.assert_allclose(info["command"][-1], [0.8, 0.0, 0.0], atol=1e-6)
 
 

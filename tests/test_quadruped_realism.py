@@ -79,3 +79,17 @@ def test_realism_quadruped_refuses_what_it_cannot_read(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "empty" in err and "known format" in err
     assert not (tmp_path / "o" / "realism.json").exists()
+
+
+def test_simulated_go2_trots_match_the_real_go1_figures():
+    """Issue 15's acceptance check for robots: ten simulated Go2 trots (seeds 0-4, flat and
+    rough, 25 s, the bench's default set) against the real Go1 trot, every figure within 25 %.
+    Other seed sets of ten scatter by several points (seeds 100-104: 7 of 7; 200-204: 6 of 7,
+    the dominant frequency +27 %); before the longer trot cycle, the stance bob and the
+    compliant IMU mount this set gave 4 of 7 (|accel| p95 -29 %, |gyro| p50 -27 %, 5.8 Hz)."""
+    from xionet_sim.sim import quadruped
+
+    seqs = [quadruped.simulate_sequence("go2", 25.0, seed, "mems", {"scenario": "forward", "gait": "trot", "terrain": terrain})
+            for terrain in ("flat", "rough") for seed in range(5)]
+    result = qr.compare(qr.GO1_TROT, qr.quadruped_stats(seqs))
+    assert all(result["checks"].values()), result["relative_error"]

@@ -52,6 +52,7 @@ from ..sim.quadruped import (
     episode_randomization,
     episode_rngs,
     episode_schedule,
+    mount_vibration,
 )
 from ..sim.robots import QuadrupedPhysics, get_robot
 
@@ -128,6 +129,7 @@ class QuadrupedEnv(gym.Env):
             self._renderer = None
         settle = self.sim.reset()
         self.imu_model = ImuModel(self.imu_spec, rng_imu)
+        self.vibration = mount_vibration(rnd, self.sim)  # the generator's mount, state across steps
         self.schedule = None
         if self.scenario is not None:
             self.schedule = episode_schedule(self.scenario, self.episode_seconds, rng_sched, self.spec_robot, rnd,
@@ -181,7 +183,8 @@ class QuadrupedEnv(gym.Env):
         center_velocities(sens, sens[-1], phys)
         sl = phys.sensor_slice
         mount = self.mount
-        reading = self.imu_model.measure(t_phys, sens[:, sl(f"{mount}_gyro")], sens[:, sl(f"{mount}_accel")])
+        reading = self.imu_model.measure(t_phys, *self.vibration.apply(sens[:, sl(f"{mount}_gyro")],
+                                                                       sens[:, sl(f"{mount}_accel")]))
         idx = reading.index
         obs = np.concatenate([reading.gyro, reading.accel], axis=1).astype(np.float32)
         trunk_q = frames.normalize(sens[idx, sl("trunk_quat")])

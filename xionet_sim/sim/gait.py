@@ -14,7 +14,12 @@ without it the hip-abduction servos twist the trunk in yaw by ~3 deg at every di
 change of a trot (yaw-rate swings of +-0.9 rad/s). A slow integral leveller tilts the
 stance foot-height plane against the trunk's tilt (``level_gain``): on slopes the downhill
 legs extend and the trunk stays within a few degrees of level (without it a Go2 walking
-sideways across an 8 deg slope falls). Long stops switch to an all-feet-down stand
+sideways across an 8 deg slope falls). Proportional and rate terms on the same plane
+(``attitude_kp``, ``attitude_kd``) keep the trot up at the ~0.42 s cycle that a real Go1's
+trunk IMU implies (the recipe's ~0.36 s was the longest that the leveller alone held); above
+``GaitDefaults.period_knee_speed`` the cycle shortens with speed. Stance legs extend by a few
+millimetres through mid-stance (``stance_bob_m``, fading out towards the top speed), the
+vertical bounce of a real trot. Long stops switch to an all-feet-down stand
 (stop-and-go); short ones step in place. Gaits: trot (default) and a 4-beat walk.
 
 Constants are SI; the command limits are the robot's (``robots.GaitDefaults``), read through
@@ -55,9 +60,10 @@ GAITS = {
 tick) of the command limits and rate limits, 3 each; then single entries, then the 4 leg phase
 offsets."""
 (P_TAU, P_KI, P_IMAX, P_IDLE_DELAY, P_HEIGHT_TAU, P_RAIBERT, P_LEVEL_GAIN, P_LEVEL_LIM, P_LOAD_FF, P_WEIGHT, P_DUTY,
- P_PERIOD, P_SWING, P_HEIGHT, P_L1, P_L2, P_TOUCHDOWN) = range(9, 26)
-P_OFFSETS = 26
-P_SIZE = 30
+ P_PERIOD, P_SWING, P_HEIGHT, P_L1, P_L2, P_TOUCHDOWN, P_ATT_KP, P_ATT_KD, P_FAST_RATIO, P_KNEE_SPEED,
+ P_TOP_SPEED, P_BOB) = range(9, 32)
+P_OFFSETS = 32
+P_SIZE = 36
 
 
 def command_limits(gait_defaults: GaitDefaults, gait: str = "trot") -> CommandLimits:
@@ -93,6 +99,21 @@ class ControllerParams:
         load_feedforward: offset stance joint targets by the deflection that carrying the
             robot's weight causes in the position servos (without it the abduction joints
             twist the trunk in yaw at every diagonal load change of a trot).
+        attitude_kp, attitude_kd: proportional (per unit tilt) and rate (s) terms added to
+            the leveller's foot-height plane. The leveller alone is too slow to stop the trot's
+            roll rocking from growing once a cycle is longer than ~0.4 s. Stiffer terms trade
+            one failure for another (Go2, 25 s forward trots on seeds 200-215, flat and rough,
+            and 60 s default sequences on seeds 1000-1049): kp 1.0 / kd 0.05 at a 0.46 s cycle
+            hopped in 8 of 32 trots (roll +-15 deg, the trunk 5-10 cm up, mostly on
+            friction ~0.5) and fell in 1 of 4 seeds that fell at kp 0.5; kp 0.5 / kd 0.02 at
+            0.42 s hops in 1 of 32 and falls in 1 of 50 (the previous controller at 0.36 s:
+            0 of 32, 4 of 50).
+        stance_bob_m: how far a stance leg extends at mid-stance beyond the standing height,
+            m; ``None`` takes the robot's default. The trunk rises over each step and falls
+            onto the next diagonal pair, the bounce a trunk IMU sees on real trots (a level,
+            constant-height trunk gives |accel| peaks a third too low). It fades out
+            linearly between ``GaitDefaults.period_knee_speed`` and the top speed, where the
+            shorter cycle and the bounce together made the trunk hop.
     """
 
     gait: str = "trot"
@@ -109,6 +130,9 @@ class ControllerParams:
     load_feedforward: bool = True
     level_gain: float = 0.5
     level_max_rad: float = 0.2
+    attitude_kp: float = 0.5
+    attitude_kd: float = 0.02
+    stance_bob_m: float | None = None
 
 
 def leg_ik(p: np.ndarray, hips: np.ndarray, offsets: np.ndarray, knee_signs: np.ndarray, l1: float, l2: float) -> np.ndarray:
@@ -167,6 +191,12 @@ class GaitController:
         self.nominal = self.hips + np.stack([np.zeros(4), self.abd, np.full(4, -self.height)], axis=1)
         # everything else the tick needs, in one array (read-only after construction)
         self.limits = lim = command_limits(g, p.gait)
+        fast_ratio = g.fast_period_ratio if p.gait == "trot" else 1.0
+        # the bounce and the attitude terms are the trot's: the 4-beat walk kept its cycle and
+        # was stable without them (with them it kept 2.3 feet down on average, not 2.4)
+        trot = p.gait == "trot"
+        bob = (g.stance_bob_m if p.stance_bob_m is None else p.stance_bob_m) if trot else 0.0
+        att_kp, att_kd = (p.attitude_kp, p.attitude_kd) if trot else (0.0, 0.0)
         par = np.zeros(P_SIZE)
         par[P_LO:P_LO + 3] = (lim.min_vx, -lim.max_vy, -lim.max_yaw_rate)
         par[P_HI:P_HI + 3] = (lim.max_vx, lim.max_vy, lim.max_yaw_rate)
@@ -179,7 +209,10 @@ class GaitController:
                              (P_WEIGHT, spec.mass * 9.81), (P_DUTY, duty), (P_PERIOD, self.period),
                              (P_SWING, p.swing_height_m or g.swing_height_m), (P_HEIGHT, self.height),
                              (P_L1, spec.thigh_length), (P_L2, spec.calf_length),
-                             (P_TOUCHDOWN, p.touchdown_speed_mps)):
+                             (P_TOUCHDOWN, p.touchdown_speed_mps), (P_ATT_KP, att_kp),
+                             (P_ATT_KD, att_kd), (P_FAST_RATIO, fast_ratio),
+                             (P_KNEE_SPEED, g.period_knee_speed), (P_TOP_SPEED, max(lim.max_vx, -lim.min_vx)),
+                             (P_BOB, bob)):
             par[index] = value
         self._par = par
         self.reset()
@@ -274,10 +307,16 @@ def _tick(target, dt, par, clock, command, vf, integ, level, in_stance, tg, lift
     if standing and not idle:
         standing = False
     duty = par[P_DUTY]
+    # above the knee speed the cycle shortens, to fast_ratio of the period at the top speed,
+    # and the stance bob fades out
+    speed = math.sqrt(cmd[0] * cmd[0] + cmd[1] * cmd[1])
+    span = max(par[P_TOP_SPEED] - par[P_KNEE_SPEED], 1e-9)
+    fast = min(max((speed - par[P_KNEE_SPEED]) / span, 0.0), 1.0)
+    period = par[P_PERIOD] * (1.0 + (par[P_FAST_RATIO] - 1.0) * fast)
     stance = np.ones(4, dtype=np.bool_)
     ph = np.zeros(4)
     if not standing:
-        clock[0] = (clock[0] + dt / par[P_PERIOD]) % 1.0
+        clock[0] = (clock[0] + dt / period) % 1.0
         touchdown = False
         for i in range(4):
             ph[i] = (clock[0] + par[P_OFFSETS + i]) % 1.0
@@ -302,7 +341,7 @@ def _tick(target, dt, par, clock, command, vf, integ, level, in_stance, tg, lift
     clock[1] = 1.0 if standing else 0.0
 
     k_h = min(1.0, dt / par[P_HEIGHT_TAU])
-    half = 0.5 * duty * par[P_PERIOD]
+    half = 0.5 * duty * period
     rx = par[P_RAIBERT] * (vf[0] - cmd[0])
     ry = par[P_RAIBERT] * (vf[1] - cmd[1])
     n_st = 0
@@ -314,14 +353,16 @@ def _tick(target, dt, par, clock, command, vf, integ, level, in_stance, tg, lift
     lim = par[P_LEVEL_LIM]
     level[0] = min(max(level[0] + par[P_LEVEL_GAIN] * r20 * dt, -lim), lim)
     level[1] = min(max(level[1] + par[P_LEVEL_GAIN] * r21 * dt, -lim), lim)
+    s0 = level[0] + par[P_ATT_KP] * r20 - par[P_ATT_KD] * qvel[root + 4]
+    s1 = level[1] + par[P_ATT_KP] * r21 + par[P_ATT_KD] * qvel[root + 3]
     _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, par[P_HEIGHT],
-          level[0], level[1], half, rx, ry, duty, par[P_SWING], par[P_TOUCHDOWN] * par[P_PERIOD] * (1.0 - duty),
-          par[P_L1], par[P_L2], r20, r21, r22, load)
+          s0, s1, half, rx, ry, duty, par[P_SWING], par[P_TOUCHDOWN] * period * (1.0 - duty),
+          par[P_L1], par[P_L2], r20, r21, r22, load, par[P_BOB] * (1.0 - fast))
 
 
 @njit(cache=True)
 def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, vx, vy, wz, dt, k_h, h, lv0, lv1, half,
-          rx, ry, duty, swing_height, touchdown, l1, l2, r20, r21, r22, load):
+          rx, ry, duty, swing_height, touchdown, l1, l2, r20, r21, r22, load, bob):
     """The per-leg part of :func:`_tick`: move each foot target (stance feet
     at ``-(v + omega x r)``, lowered onto the levelled height plane; swing feet along a smooth
     step towards the Raibert foothold), solve its IK, offset stance legs by the load
@@ -346,6 +387,10 @@ def _legs(stance, ph, tg, lift, nominal, hips, abd, knee, kp, ctrl, actuators, v
             # + touchdown * s^2 (1 - s): zero at both ends, slope -touchdown / T_swing at s = 1
             z += touchdown * si * si * (1.0 - si)
         tg[i, 0], tg[i, 1], tg[i, 2] = x, y, z
+        if stance[i] and bob != 0.0:
+            # the stance leg extends through mid-stance: the trunk rises over each step and
+            # falls onto the next diagonal pair
+            z -= bob * math.sin(math.pi * min(ph[i] / duty, 1.0))
         q1, q2, q3 = _leg_ik_scalar(x - hips[i, 0], y - hips[i, 1], z - hips[i, 2], abd[i], knee[i], l1, l2)
         if stance[i] and load != 0.0:
             # load feed-forward: offset the targets by the servo deflection tau / kp under the

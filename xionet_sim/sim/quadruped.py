@@ -34,7 +34,9 @@ import numpy as np
 from .. import frames
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, resample, validate
 from ..errors import ConfigError, SimulationError
+from . import mount as imu_mount
 from .gait import CONTROL_RATE_HZ, GAITS, ControllerParams, GaitController, command_limits
+from .mount import MountVibration
 from .orientation_filter import mahony
 from .robots import QuadrupedPhysics, RobotSpec, SceneParams, get_robot, ground_height, load_model
 
@@ -82,9 +84,10 @@ IMU_LEVER_MAX_M = 0.005
 """Largest offset of the IMU from its nominal site per axis, m, uniform."""
 PERIOD_SCALE_RANGE = (0.9, 1.1)
 """Relative change of the gait period, uniform."""
-TOUCHDOWN_SPEED_RANGE_MPS = (0.15, 0.45)
+TOUCHDOWN_SPEED_RANGE_MPS = (0.3, 0.7)
 """Planned downward speed of a swing foot at touchdown, m/s (``ControllerParams``): how hard
-controllers put their feet down differs from one to the next."""
+controllers put their feet down differs from one to the next (0.15-0.45 until the trot's
+cycle lengthened to 0.42 s: a longer swing with the same clearance lands faster)."""
 WALK_PROBABILITY = 0.2
 """Probability of the 4-beat walk when the gait is drawn (never on slopes)."""
 PAYLOAD_SIDE_M = 0.05
@@ -281,6 +284,7 @@ class Randomization:
         period_scale: relative change of the gait period.
         touchdown_speed_mps: the swing's planned downward speed at touchdown.
         gait: the gait of the episode.
+        mount_resonance_hz, mount_damping: the IMU board's mount (:mod:`xionet_sim.sim.mount`).
     """
 
     terrain: str = "flat"
@@ -296,6 +300,8 @@ class Randomization:
     period_scale: float = 1.0
     touchdown_speed_mps: float = ControllerParams.touchdown_speed_mps
     gait: str = "trot"
+    mount_resonance_hz: float = imu_mount.NOMINAL_HZ
+    mount_damping: float = imu_mount.NOMINAL_DAMPING
 
 
 
@@ -324,6 +330,9 @@ def draw_randomization(spec: RobotSpec, rng: np.random.Generator, terrain: str =
         period_scale=float(rng.uniform(*PERIOD_SCALE_RANGE)),
         touchdown_speed_mps=float(rng.uniform(*TOUCHDOWN_SPEED_RANGE_MPS)),
         gait=gait,
+        # drawn last, so that every earlier draw of a seed is what it was before the mount
+        mount_resonance_hz=float(rng.uniform(*imu_mount.RESONANCE_HZ_RANGE)),
+        mount_damping=float(rng.uniform(*imu_mount.DAMPING_RANGE)),
     )
 
 
@@ -347,9 +356,14 @@ def apply_randomization(sim: Simulator, rnd: Randomization, mount: str) -> None:
     mujoco.mj_setConst(m, phys.data)
 
 
-def episode_to_sequence(ep: Episode, name: str, mount: str, imu_model, meta: dict, source: dict) -> ImuSequence:
-    """Pass the ideal signals through the IMU model and pick ground truth at its true instants."""
-    reading = imu_model.measure(ep.t, ep.channel(f"{mount}_gyro"), ep.channel(f"{mount}_accel"))
+def episode_to_sequence(ep: Episode, name: str, mount: str, imu_model, meta: dict, source: dict,
+                        vibration: MountVibration | None = None) -> ImuSequence:
+    """Pass the ideal signals through the IMU board's mount (``vibration``; ``None``: a rigid
+    mount) and the IMU model, and pick ground truth at the true instants of its samples."""
+    gyro, accel = ep.channel(f"{mount}_gyro"), ep.channel(f"{mount}_accel")
+    if vibration is not None:
+        gyro, accel = vibration.apply(gyro, accel)
+    reading = imu_model.measure(ep.t, gyro, accel)
     idx = reading.index
     touch = np.stack([ep.sensordata[idx, sl.start] for key, sl in ep.slices.items() if key.endswith("_touch")], axis=1)
     gt_q = frames.canonical(frames.normalize(ep.channel(f"{mount}_quat")[idx]))
@@ -406,6 +420,11 @@ def episode_schedule(scenario: str, duration: float, rng: np.random.Generator, s
 
     return make_schedule(scenario, duration, rng, command_limits(spec.gait, rnd.gait),
                          lead_in_s=min(float(lead_in_s), 0.5 * float(duration)))
+
+
+def mount_vibration(rnd: Randomization, sim: Simulator) -> MountVibration:
+    """The IMU board's mount of the episode, at the simulator's physics rate."""
+    return MountVibration(rnd.mount_resonance_hz, rnd.mount_damping, 1.0 / float(sim.phys.model.opt.timestep))
 
 
 def build_episode(spec: RobotSpec, rnd: Randomization, mount: str) -> Simulator:
@@ -500,7 +519,8 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mem
         "native_rate_hz": float(imu_spec.rate_hz),
     }
     source = {"simulator": SIMULATOR, "seed": int(seed), "version": VERSION, "physics_dt": PHYSICS_DT}
-    seq = episode_to_sequence(ep, name, opts.mount, ImuModel(imu_spec, rng_imu), meta, source)
+    seq = episode_to_sequence(ep, name, opts.mount, ImuModel(imu_spec, rng_imu), meta, source,
+                              mount_vibration(rnd, sim))
     if abs(imu_spec.rate_hz - CANONICAL_RATE_HZ) > 1e-9 or imu_spec.timestamp_jitter > 0:
         seq = resample(seq, CANONICAL_RATE_HZ)
     n_out = round(duration * CANONICAL_RATE_HZ) + 1

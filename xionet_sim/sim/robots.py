@@ -95,12 +95,24 @@ class GaitDefaults:
     environments' action spaces read them from the robot.
     """
 
-    trot_period_s: float = 0.36
-    """Gait-cycle period of the trot, s."""
+    trot_period_s: float = 0.42
+    """Gait-cycle period of the trot up to ``period_knee_speed``, s. A real Go1's trunk |accel|
+    peaks at 4.0 Hz, twice the gait frequency (issue 15): 0.36 s gave 5.8 Hz, 0.42 s (with the
+    drawn 0.9-1.1 scale and the speed-shortened cycle) gives 4.4 Hz; 0.46 s gave 4.0 Hz but
+    hopped and fell more often (``ControllerParams.attitude_kp``)."""
+    fast_period_ratio: float = 0.75
+    """The trot's period at the top speed as a fraction of ``trot_period_s``: above
+    ``period_knee_speed`` the cycle shortens linearly towards it (legged animals and robots
+    raise their step frequency with speed; a long cycle at the top speed overreaches)."""
+    period_knee_speed: float = 1.0
+    """Commanded planar speed above which the trot's cycle shortens, m/s."""
     walk_period_s: float = 0.64
     """Gait-cycle period of the 4-beat walk, s."""
     swing_height_m: float = 0.07
     """Foot clearance at mid-swing, m."""
+    stance_bob_m: float = 0.0075
+    """Extension of a stance leg at mid-stance, m (``ControllerParams.stance_bob_m``), set
+    against the real Go1 trot's |accel| p95."""
     max_vx: float = 1.5
     """Largest forward speed command, m/s."""
     min_vx: float = -0.8
@@ -194,6 +206,10 @@ ANYMAL = RobotSpec(
     phone_pose=SitePose((-0.1, 0.03, 0.081), (0.7071068, 0.0, 0.0, 0.7071068), size=0.01),
     gait=GaitDefaults(
         trot_period_s=0.44,
+        fast_period_ratio=1.0,
+        # no real ANYmal figures to set a bounce against (the Go2's 7.5 mm takes the |accel| p5
+        # of its trots from 3.7 to 1.8 m/s^2); GrandTour's IMU streams would
+        stance_bob_m=0.0,
         walk_period_s=0.8,
         swing_height_m=0.10,
         max_vx=1.2,
