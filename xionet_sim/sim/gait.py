@@ -101,13 +101,13 @@ class ControllerParams:
             twist the trunk in yaw at every diagonal load change of a trot).
         attitude_kp, attitude_kd: proportional (per unit tilt) and rate (s) terms added to
             the leveller's foot-height plane. The leveller alone is too slow to stop the trot's
-            roll rocking from growing once a cycle is longer than ~0.4 s. Stiffer terms trade
-            one failure for another (Go2, 25 s forward trots on seeds 200-215, flat and rough,
-            and 60 s default sequences on seeds 1000-1049): kp 1.0 / kd 0.05 at a 0.46 s cycle
-            hopped in 8 of 32 trots (roll +-15 deg, the trunk 5-10 cm up, mostly on
-            friction ~0.5) and fell in 1 of 4 seeds that fell at kp 0.5; kp 0.5 / kd 0.02 at
-            0.42 s hops in 1 of 32 and falls in 1 of 50 (the previous controller at 0.36 s:
-            0 of 32, 4 of 50).
+            roll rocking from growing once a cycle is longer than ~0.4 s. The gains trade
+            hops against falls (Go2; hops in 25 s forward trots on seeds 200-215, flat and
+            rough; falls in 60 s default sequences on seeds 1000-1049). At a 0.46 s cycle,
+            kp 1.0 / kd 0.05 hopped in 8 of 32 trots (roll +-15 deg, the trunk 5-10 cm up,
+            mostly on friction ~0.5); kp 0.5 / kd 0.02 hopped in none but fell in 4 of 50.
+            At 0.42 s, kp 0.5 / kd 0.02 hops in 1 of 32 and falls in 1 of 50 (the previous
+            controller at 0.36 s: 0 of 32, 4 of 50).
         stance_bob_m: how far a stance leg extends at mid-stance beyond the standing height,
             m; ``None`` takes the robot's default. The trunk rises over each step and falls
             onto the next diagonal pair, the bounce a trunk IMU sees on real trots (a level,
@@ -191,10 +191,11 @@ class GaitController:
         self.nominal = self.hips + np.stack([np.zeros(4), self.abd, np.full(4, -self.height)], axis=1)
         # everything else the tick needs, in one array (read-only after construction)
         self.limits = lim = command_limits(g, p.gait)
-        fast_ratio = g.fast_period_ratio if p.gait == "trot" else 1.0
-        # the bounce and the attitude terms are the trot's: the 4-beat walk kept its cycle and
-        # was stable without them (with them it kept 2.3 feet down on average, not 2.4)
+        # the speed-shortened cycle, the bounce and the attitude terms are the trot's: the 4-beat
+        # walk kept its cycle and was stable without them (with them it kept 2.3 feet down on
+        # average, not 2.4)
         trot = p.gait == "trot"
+        fast_ratio = g.fast_period_ratio if trot else 1.0
         bob = (g.stance_bob_m if p.stance_bob_m is None else p.stance_bob_m) if trot else 0.0
         att_kp, att_kd = (p.attitude_kp, p.attitude_kd) if trot else (0.0, 0.0)
         par = np.zeros(P_SIZE)

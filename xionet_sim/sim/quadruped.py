@@ -36,7 +36,6 @@ from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, resample, validate
 from ..errors import ConfigError, SimulationError
 from . import mount as imu_mount
 from .gait import CONTROL_RATE_HZ, GAITS, ControllerParams, GaitController, command_limits
-from .mount import MountVibration
 from .orientation_filter import mahony
 from .robots import QuadrupedPhysics, RobotSpec, SceneParams, get_robot, ground_height, load_model
 
@@ -357,7 +356,7 @@ def apply_randomization(sim: Simulator, rnd: Randomization, mount: str) -> None:
 
 
 def episode_to_sequence(ep: Episode, name: str, mount: str, imu_model, meta: dict, source: dict,
-                        vibration: MountVibration | None = None) -> ImuSequence:
+                        vibration: imu_mount.MountVibration | None = None) -> ImuSequence:
     """Pass the ideal signals through the IMU board's mount (``vibration``; ``None``: a rigid
     mount) and the IMU model, and pick ground truth at the true instants of its samples."""
     gyro, accel = ep.channel(f"{mount}_gyro"), ep.channel(f"{mount}_accel")
@@ -422,9 +421,9 @@ def episode_schedule(scenario: str, duration: float, rng: np.random.Generator, s
                          lead_in_s=min(float(lead_in_s), 0.5 * float(duration)))
 
 
-def mount_vibration(rnd: Randomization, sim: Simulator) -> MountVibration:
+def mount_vibration(rnd: Randomization, sim: Simulator) -> imu_mount.MountVibration:
     """The IMU board's mount of the episode, at the simulator's physics rate."""
-    return MountVibration(rnd.mount_resonance_hz, rnd.mount_damping, 1.0 / float(sim.phys.model.opt.timestep))
+    return imu_mount.MountVibration(rnd.mount_resonance_hz, rnd.mount_damping, 1.0 / float(sim.phys.model.opt.timestep))
 
 
 def build_episode(spec: RobotSpec, rnd: Randomization, mount: str) -> Simulator:

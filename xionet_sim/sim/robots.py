@@ -207,8 +207,9 @@ ANYMAL = RobotSpec(
     gait=GaitDefaults(
         trot_period_s=0.44,
         fast_period_ratio=1.0,
-        # no real ANYmal figures to set a bounce against (the Go2's 7.5 mm takes the |accel| p5
-        # of its trots from 3.7 to 1.8 m/s^2); GrandTour's IMU streams would
+        # no real ANYmal figures to set a bounce against: with the Go2's 7.5 mm its trots'
+        # |accel| p5 is 1.8 m/s^2, without 2.0 (3.7 before the mount and the attitude terms);
+        # GrandTour's IMU streams would tell
         stance_bob_m=0.0,
         walk_period_s=0.8,
         swing_height_m=0.10,
