@@ -223,11 +223,13 @@ RECORDED = {
 }
 RECORDED_PEDESTRIAN = {
     # re-recorded for issue 15 (the walker gained stride variability, tremor and new noise
-    # channels, so the seeded motion is a different one; the humanoid model is unchanged)
-    "accel_sum": [-16.363110784142204, 3947.0220750576336, 12.15311353100696],
-    "gyro_sum": [0.43830117771721727, 11.994235161951272, 4.792221186589624],
+    # channels, so the seeded motion is a different one; the humanoid model is unchanged), then
+    # for the pocket phone's jolts and its share of the hip's flexion (the body's path, gt_p, is
+    # the same; the phone turns differently in its pocket)
+    "accel_sum": [-16.444977170069617, 3943.2806052809174, -16.885548675209765],
+    "gyro_sum": [14.475708699211305, 12.604427945531896, 3.72489000271099],
     "gt_p_last": [0.19495744539648713, 0.07022060401005784, 0.7414302005757982],
-    "gt_q_last": [0.6796582242842224, 0.6556064695361803, -0.23600292389743155, -0.22923236066704558],
+    "gt_q_last": [0.6558754405209595, 0.6794376206850204, -0.24304354886954987, -0.22163429218469424],
 }
 
 

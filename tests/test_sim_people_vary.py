@@ -109,3 +109,57 @@ def test_standing_hand_shows_physiological_tremor():
     assert band > 0.2 * total  # a standing hand: tremor beside the slow wobble of the grip
     _, band0, _ = _standing_hand_gyro(4, tremor_radps=0.0)
     assert band0 < 0.5 * band  # without tremor only the tail of the slow grip wobble is left there
+
+
+def _slot_rates(chunks, w, slot, after_s=4.0):
+    idx = [w.humanoid.qindex(f"{slot}_{j}") for j in ("rz", "ry", "rx")]
+    qvel = np.concatenate([c.qvel[:, idx] for c in chunks])
+    return qvel[int(after_s * WALK_RATE):]
+
+
+def _band_power(x, lo, hi, rate=WALK_RATE):
+    f = np.fft.rfftfreq(len(x), 1.0 / rate)
+    p = np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2
+    return p[(f >= lo) & (f < hi)].sum(axis=0) / len(x) ** 2
+
+
+def test_a_pocket_phone_jolts_after_each_strike_of_its_own_leg():
+    """Real pocket recordings' gyros carry 10-30 times the simulated power at 3.5-20 Hz on every
+    axis (the phone rocks in the fabric at each foot strike); the walker's jolts put it there, on
+    all three axes, and mostly after the strikes of the leg the pocket lies on."""
+    cmd = Command(3.0, 0.0, running=True)
+    _, w, chunks = _walk("running_pocket", 16.0, cmd, seed=5, jolt_scale=1.0, jolt_hz=6.0)
+    _, w0, still = _walk("running_pocket", 16.0, cmd, seed=5, jolt_scale=0.0, jolt_hz=6.0)
+    rates, rates0 = _slot_rates(chunks, w, "front_pocket"), _slot_rates(still, w0, "front_pocket")
+    hf, hf0 = _band_power(rates, 3.5, 20.0), _band_power(rates0, 3.5, 20.0)
+    assert np.all(hf > 0.05) and np.all(hf > 10.0 * hf0), (hf, hf0)  # (rad/s)^2 on every slot axis
+    # rocking energy in the 0.15 s after each strike: the right leg's (the pocket's) against the left's
+    jolt = np.sum((rates - rates0) ** 2, axis=1)
+    t = np.arange(len(jolt)) / WALK_RATE + 4.0
+    strikes = [s for c in chunks for s in c.steps if s[0] > 4.5]
+    energy = {0: [], 1: []}
+    for t0, side in strikes:
+        energy[side].append(jolt[(t >= t0) & (t < t0 + 0.15)].sum())
+    ratio = np.mean(energy[0]) / np.mean(energy[1])
+    assert ratio > 4.0, ratio  # 1 / JOLT_CONTRA^2 = 11 on average; the random axes spread it
+
+
+def test_a_front_pocket_turns_through_a_share_of_the_hips_flexion():
+    """The pocket bag hangs from the waistband: the phone turns through ``pocket_flex_share`` of the
+    hip's flexion swing, not all of it (with the whole swing, the simulated running pocket's
+    flexion rate at stride frequency had three times a real one's power)."""
+    cmd = Command(1.3, 0.0)
+    k0 = int(6.0 * WALK_RATE)  # the gait's amplitude has settled
+
+    def rates(share):
+        _, w, chunks = _walk("front_pocket", 12.0, cmd, seed=7, pocket_flex_share=share)
+        col = lambda name: np.concatenate([c.qvel[:, w.humanoid.qindex(name)] for c in chunks])[k0:]
+        return col("hip_flex_r"), col("front_pocket_rx")
+
+    hip, rx_whole = rates(1.0)
+    for share in (0.5, 0.8):
+        hip_s, rx = rates(share)
+        np.testing.assert_array_equal(hip_s, hip)  # the person moves the same
+        # the slot's x hinge turns about the thigh's -y axis, the hip's flexion axis
+        gain = np.dot(rx - rx_whole, hip) / np.dot(hip, hip)
+        assert gain == pytest.approx(-(1.0 - share), abs=0.01), (share, gain)

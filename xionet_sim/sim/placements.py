@@ -78,6 +78,11 @@ class Placement:
         ring_gain: share of the legs' heel-strike ringing (``WalkerParams.heel_strike_mps2``) that
             shakes the phone along its slot's z axis: a phone in a trouser pocket rings with the
             thigh's soft tissue, a hand or a backpack strap filters it out.
+        jolt_rad: amplitude of the phone's rocking in its pocket after a nominal walking foot strike
+            of the leg it lies on (``walker.JOLT_SIDE``; running strikes rock it three times as
+            far): fabric over soft tissue holds it, not a bolt. Without it the simulated pocket
+            phone's gyro had a tenth to a thirtieth of a real one's power at 3.5-20 Hz on every
+            axis, walking and running alike.
         arm: right-arm pose while the phone is in this placement (``None``: natural swing).
         running: this placement implies a running gait.
         cadence_factor: people walk slower while looking at a phone (Schabrun et al. 2014: texting
@@ -95,6 +100,7 @@ class Placement:
     wobble_hz: float = 1.5
     gait_rock_rad: tuple[float, float] = (0.0, 0.0)
     ring_gain: float = 0.0
+    jolt_rad: float = 0.0
     arm: ArmPose | None = None
     running: bool = False
     cadence_factor: float = 1.0
@@ -139,18 +145,19 @@ PLACEMENTS: dict[str, Placement] = {
                   gait_rock_rad=(0.15, 0.06),
                   arm=ArmPose(shoulder_flex=0.15, shoulder_abd=0.08, elbow=0.35, swing=1.7, elbow_swing=1.2)),
         Placement("front_pocket", "front_pocket", _FRONT_POCKET_R, wobble_rot_rad=0.03, wobble_pos_m=0.003,
-                  wobble_hz=2.5, gait_rock_rad=(0.1, 0.05), ring_gain=0.6),
+                  wobble_hz=2.5, gait_rock_rad=(0.1, 0.05), ring_gain=0.6, jolt_rad=0.075),
         # the gluteal pocket tips with hip flexion (about +-0.35 rad when walking) more than the
         # pelvis does: 0.2 rad left |gyro| p95 25-34 % below real back-pocket recordings
         Placement("back_pocket", "back_pocket", _BACK_POCKET_R, wobble_rot_rad=0.03, wobble_pos_m=0.003,
-                  wobble_hz=2.5, gait_rock_rad=(0.3, 0.06), ring_gain=0.23),
+                  wobble_hz=2.5, gait_rock_rad=(0.3, 0.06), ring_gain=0.23, jolt_rad=0.075),
         Placement("bag", "torso_back", _BAG_R, wobble_rot_rad=0.05, wobble_pos_m=0.006, wobble_hz=2.0,
                   gait_rock_rad=(0.04, 0.04), ring_gain=0.2),
         # the fist nods at each foot strike about the compliant wrist (gait_rock x term)
         Placement("running_hand", "hand", _RUN_GRIP_R, wobble_rot_rad=0.05, wobble_pos_m=0.003, wobble_hz=2.5,
                   gait_rock_rad=(0.3, 0.2), arm=RUNNING_PHONE_ARM, running=True),
         Placement("running_pocket", "front_pocket", _FRONT_POCKET_R, wobble_rot_rad=0.04, wobble_pos_m=0.004,
-                  wobble_hz=3.0, gait_rock_rad=(0.12, 0.06), ring_gain=0.6, running=True),
+                  wobble_hz=3.0, gait_rock_rad=(0.12, 0.06), ring_gain=0.6, jolt_rad=0.075,
+                  running=True),
     )
 }
 PLACEMENT_NAMES = tuple(PLACEMENTS)

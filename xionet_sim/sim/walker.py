@@ -111,6 +111,13 @@ class WalkerParams:
             tremor is a few tens of micrometres, i.e. hundredths of a degree, hence about
             0.005-0.02 rad/s at 10 Hz). It never fades: a hand is not a tripod when standing either.
         tremor_hz: centre frequency of that tremor.
+        jolt_hz: frequency of the brief rocking of a phone in a trouser pocket after each foot
+            strike of that leg (the phone is held by fabric over soft tissue, not bolted to the
+            thigh); ``jolt_scale``: how loose the pocket is (a factor on the placement's
+            ``jolt_rad``).
+        pocket_flex_share: share of the hip's flexion swing that a phone in a front trouser
+            pocket turns through: the pocket bag hangs from the waistband over the hip crease,
+            so its top moves with the pelvis and its bottom with the thigh.
     """
 
     height_m: float = 1.75
@@ -136,6 +143,9 @@ class WalkerParams:
     impact_cv: float = 0.12
     tremor_radps: float = 0.01
     tremor_hz: float = 10.0
+    jolt_hz: float = 6.0
+    jolt_scale: float = 1.0
+    pocket_flex_share: float = 1.0
 
     @property
     def preferred_speed(self) -> float:
@@ -167,6 +177,9 @@ class WalkerParams:
             "impact_cv": rng.uniform(0.08, 0.15),
             "tremor_radps": rng.uniform(0.005, 0.02),
             "tremor_hz": rng.uniform(8.0, 12.0),
+            "jolt_hz": rng.uniform(4.5, 7.5),
+            "jolt_scale": rng.uniform(0.6, 1.4),
+            "pocket_flex_share": rng.uniform(0.45, 0.85),
         }
         values.update(overrides)
         return cls.from_dict(values)
@@ -203,6 +216,15 @@ HEEL_SIGMA_S = 0.04
 """Gaussian width of the heel-strike ringing (s): 2-3 visible cycles at 10-16 Hz."""
 IMPACT_SIGMA_S = 0.045
 """Gaussian width of the heel-strike impact dip (s)."""
+JOLT_SIGMA_S = 0.035
+"""Gaussian width of a pocket phone's rocking after a foot strike (s): about one cycle at
+4.5-7.5 Hz, so its rate spreads over 3-20 Hz as real pocket recordings' gyros do."""
+JOLT_SIDE = {"front_pocket": 0, "back_pocket": 0}
+"""Slots in a pocket over one leg's soft tissue (the right thigh, the right buttock; side 0 is the
+right leg): the jolt follows that leg's foot strike at full strength, the other leg's at
+``JOLT_CONTRA``."""
+JOLT_CONTRA = 0.3
+"""Share of the other leg's foot strike that reaches a pocket through the pelvis."""
 FIDGET_JOINTS = {"hip_flex_r": 1.0, "hip_abd_r": 0.5, "hip_flex_l": 1.0, "hip_abd_l": 0.5, "root_yaw": 0.5,
                  "root_roll": 0.3, "spine_twist": 0.5, "shoulder_flex_r": 1.0, "elbow_r": 1.0}
 """Joints a standing person moves, with their share of ``fidget_rad``."""
@@ -306,7 +328,9 @@ class Walker:
         self._v = np.zeros(2)
         self._a = np.zeros(2)
         self._heading0 = float(heading0)
-        self._onsets: list[tuple[float, int, float]] = []  # (t, side, amplitude m/s^2)
+        self._onsets: list[tuple[float, int, float, np.ndarray]] = []  # (t, side, amplitude m/s^2, jolt axis)
+        self._jolt_rng = rng.spawn(1)[0]
+        """Axes of the pocket jolts: a child stream, so that the walker's own draws are unchanged."""
         self._phase_prev = 0.0
         targets = self._targets(Command(), first.name)
         self.filter.state[:, 1] = targets
@@ -323,7 +347,7 @@ class Walker:
         names += [(f"arm_l_{k}", OMEGA["arm"]) for k in ("flex", "elbow", "swing")]
         for slot in SLOTS:
             names += [(f"{slot}_off_{j}", OMEGA["slot"]) for j in SLOT_JOINTS]
-            names += [(f"{slot}_{k}", OMEGA["amp"]) for k in ("wrot", "wpos", "rocky", "rockx", "ring")]
+            names += [(f"{slot}_{k}", OMEGA["amp"]) for k in ("wrot", "wpos", "rocky", "rockx", "ring", "jolt")]
         noise = [("drift", OMEGA["drift"]), ("weave", OMEGA["weave"])]
         noise += [(f"fidget_{k}", OMEGA["fidget"]) for k in FIDGET_JOINTS]
         noise += [("sway_var", OMEGA["sway_var"]), ("impact_var", OMEGA["impact_var"])]
@@ -397,6 +421,7 @@ class Walker:
             u[c[f"{slot}_wrot"]], u[c[f"{slot}_wpos"]] = q.wobble_rot_rad, q.wobble_pos_m
             u[c[f"{slot}_rocky"]], u[c[f"{slot}_rockx"]] = q.gait_rock_rad
             u[c[f"{slot}_ring"]] = q.ring_gain
+            u[c[f"{slot}_jolt"]] = q.jolt_rad
         return u
 
     @staticmethod
@@ -471,6 +496,7 @@ class Walker:
         ring = gabor_pulses(t, onsets, amps, p.heel_strike_hz, HEEL_SIGMA_S) * (1.0 / (2.0 * np.pi * p.heel_strike_hz) ** 2)
         impact = gabor_pulses(t, onsets, amps * (p.impact_mps2 / p.heel_strike_mps2), 0.0, IMPACT_SIGMA_S, np.pi / 2)
         impact = impact * (-(IMPACT_SIGMA_S**2))
+        jolts = self._jolt_pulses(t)
         heel = impact + ring * PELVIS_RING_FRACTION
         heel_r = self._side_pulses(t, 0)
         heel_l = self._side_pulses(t, 1)
@@ -501,6 +527,9 @@ class Walker:
                 return walk * harmonic(sphi, GAIT_COEFFS["walk_" + name]) + run * harmonic(sphi, GAIT_COEFFS["run_" + name])
 
             q[f"hip_flex_{side}"] = a * g("hip") - hs
+            if side == "r":
+                # the swing of the hip about its mean flexion, which a front-pocket phone follows in part
+                hip_swing_r = q["hip_flex_r"] - a * (walk * float(GAIT_COEFFS["walk_hip"][0]) + run * float(GAIT_COEFFS["run_hip"][0]))
             q[f"knee_{side}"] = a * g("knee") + hs
             q[f"ankle_{side}"] = a * g("ankle")
             q[f"hip_abd_{side}"] = a * sphi.sin() * 0.04
@@ -524,6 +553,11 @@ class Walker:
                     val = val + a * rockx * (phi * 2.0).sin()
                 elif j == "pz":
                     val = val + col(f"{slot}_ring") * ring
+                if slot == "front_pocket" and j == "rx":
+                    # the slot's x hinge turns about the thigh's -y axis, the hip's flexion axis
+                    val = val - hip_swing_r * (1.0 - p.pocket_flex_share)
+                if slot in jolts and j in jolts[slot]:
+                    val = val + col(f"{slot}_jolt") * jolts[slot][j] * p.jolt_scale
                 q[f"{slot}_{j}"] = val
 
         standing = (1.0 - a) * p.fidget_rad
@@ -569,11 +603,30 @@ class Walker:
             side = int(k_now[i]) % 2
             amp = self.params.heel_strike_mps2 * activity[i] * (1.0 + 2.0 * run[i])
             amp *= max(0.0, 1.0 + self.params.impact_cv * impact_var[i])
-            self._onsets.append((t0, side, amp))
+            self._onsets.append((t0, side, amp, self._jolt_rng.standard_normal(3) / np.sqrt(3.0)))
             if activity[i] > STEP_ACTIVITY:
                 steps.append((float(t0), side))
         self._phase_prev = float(phi[-1])
         return steps
+
+    def _jolt_pulses(self, t) -> dict[str, dict[str, Jet]]:
+        """Rotation of a pocket phone relative to its slot (rad, per unit ``jolt_rad``): after each
+        foot strike it rocks about a random axis (unit RMS over the three), at ``jolt_hz``, scaled
+        with the strike's strength relative to a nominal walking one (running strikes are three
+        times that, as the ringing)."""
+        if not self._onsets:
+            return {}
+        p = self.params
+        onsets = np.array([o[0] for o in self._onsets])
+        sides = np.array([o[1] for o in self._onsets])
+        strength = np.array([o[2] for o in self._onsets]) / p.heel_strike_mps2
+        axes = np.array([o[3] for o in self._onsets])
+        out = {}
+        for slot, side in JOLT_SIDE.items():
+            amp = strength * np.where(sides == side, 1.0, JOLT_CONTRA)
+            out[slot] = {j: gabor_pulses(t, onsets, amp * axes[:, k], p.jolt_hz, JOLT_SIGMA_S)
+                         for k, j in enumerate(("rz", "ry", "rx"))}
+        return out
 
     def _side_pulses(self, t, side) -> Jet:
         """Rotational heel-strike ringing of one leg (rad): the linear ringing divided by the
