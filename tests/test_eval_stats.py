@@ -257,13 +257,16 @@ def test_run_suite_with_seeds_retrains_per_seed_and_combines(tmp_path, monkeypat
 def test_routing_is_reported_per_sequence_worst_first():
     """Issue 15: routing on every real recording, worst first, with the count below 99 %."""
     decisions = [{"dataset": "tyrex", "sequence": "running_pocket_1", "platform": "pedestrian", "windows": 200,
-                  "correct": 92, "mean_confidence": 0.7},
+                  "correct": 92, "classifier_correct": 84, "mean_confidence": 0.7},
                  {"dataset": "tyrex", "sequence": "texting_1", "platform": "pedestrian", "windows": 100,
                   "correct": 100, "mean_confidence": 0.99},
                  {"dataset": "sim-go2", "sequence": "go2_00001", "platform": "quadruped", "windows": 50,
                   "correct": None, "mean_confidence": 0.9}]
     md = render_markdown(_results(_rows({"X-IONet": [1.0]}), classification=decisions))
     section = md.split("## Platform classification")[1].split("\n## ")[0]
-    assert "1 of 2 below 99 %" in section
+    assert "1 of 2 routed below 99 %" in section
     assert section.index("running_pocket_1") < section.index("texting_1") and "go2_00001" not in section
-    assert "| tyrex | running_pocket_1 | pedestrian | 200 | 46.00 % |" in section
+    # routed and the classifier's own choices (results from before the latter was kept: a dash)
+    assert "| tyrex | running_pocket_1 | pedestrian | 200 | 46.00 % | 42.00 % |" in section
+    assert "| tyrex | texting_1 | pedestrian | 100 | 100.00 % | — |" in section
+    assert "| pedestrian | 300 | 64.00 % | 42.00 % |" in section

@@ -273,25 +273,47 @@ def test_quiet_windows_are_those_without_a_gait():
     assert QUIET_ACCEL_STD < min(np.linalg.norm(w[3:].std(axis=1)) for w in moving) / 3
 
 
-def test_routing_memory_keeps_the_moving_majority_through_a_standstill():
-    from xionet_sim.models.classifier import HOLD_WINDOWS, RoutingMemory
+def test_routing_memory_routes_to_the_majority_of_the_last_seconds():
+    from xionet_sim.models.classifier import HOLD_RATE_HZ, HOLD_S, RoutingMemory
 
     rng = np.random.default_rng(4)
     walk, still = gait_window("pedestrian", rng), np.full((6, 200), 0.01, np.float32)
+    mem = RoutingMemory()  # windows 0.1 s apart, as the EKF asks for them
+    assert mem.decide(still, 1, 0) == 1  # nothing to keep yet: the classifier decides
+    assert [mem.decide(walk, 0, i) for i in (20, 40, 60)] == [0, 0, 0]
+    assert mem.decide(walk, 1, 80) == 0  # one dissenting window is outvoted (0, 0, 0 : 1)
+    assert mem.decide(still, 1, 100) == 0  # a quiet window: the majority of the recent moving ones
+    assert mem.decide(walk, 1, 120) == 0 and mem.decide(walk, 1, 140) == 1  # 3 : 2, then a 3 : 3 tie (its own)
+    assert mem.decide(still, 0, 160) == 1  # a quiet window's tie goes to the most recent
+    assert mem.raw == [1, 0, 0, 0, 1, 1, 1, 1, 0]  # the classifier's own choices, every window
+    # only the last HOLD_S seconds vote: after a long gap the old windows are gone
+    later = 140 + round(HOLD_S * HOLD_RATE_HZ) + 1
+    assert mem.decide(walk, 0, later) == 0 and [c for _, c in mem.recent] == [0]
+
+
+def test_routing_memory_lets_a_true_change_through_within_half_the_hold():
+    """At the EKF's 10 Hz updates: 10 s of one platform, then the other for good; the routed
+    platform follows after about HOLD_S / 2, and a stray window never switches it."""
+    from xionet_sim.models.classifier import HOLD_S, RoutingMemory
+
+    rng = np.random.default_rng(6)
+    walk = gait_window("pedestrian", rng)
     mem = RoutingMemory()
-    assert mem.decide(still, 1) == 1  # nothing to keep yet: the classifier decides
-    assert [mem.decide(walk, k) for k in (0, 0, 0, 1)] == [0, 0, 0, 1]  # moving windows: the classifier
-    assert mem.decide(still, 1) == 0  # a quiet window: the majority of the recent moving ones
-    assert mem.decide(walk, 1) == 1 and mem.decide(walk, 1) == 1
-    assert mem.decide(still, 0) == 1  # a tie (3 : 3) goes to the most recent
-    for _ in range(HOLD_WINDOWS):
-        mem.decide(walk, 1)
-    assert mem.recent == [1] * HOLD_WINDOWS and mem.decide(still, 0) == 1  # only the last HOLD_WINDOWS count
+    raw = [0] * 100 + [1] * 100
+    raw[50] = 1  # a stray window
+    routed = [mem.decide(walk, k, 20 * n) for n, k in enumerate(raw)]
+    assert routed[:100] == [0] * 100
+    switch = routed.index(1, 100)
+    assert (switch - 100) * 0.1 <= HOLD_S / 2 + 0.1 and routed[switch:] == [1] * (200 - switch)
+    # without starts the windows are consecutive, one window apart (a network-only stream)
+    seq = RoutingMemory()
+    assert [seq.decide(walk, k) for k in (0, 0, 1, 1, 1)] == [0, 0, 0, 1, 1] and seq._next == 1000
 
 
 def test_a_stream_router_holds_the_platform_through_quiet_windows_across_calls():
     """``Router(stream=True)`` routes a sequence's network-only windows as the EKF's sources do:
-    quiet windows keep the recent moving platform, also across the batches of one stream."""
+    every window goes to the recent moving windows' majority platform, also across the batches of
+    one stream."""
     rng = np.random.default_rng(5)
     walk1 = torch.from_numpy(gait_window("pedestrian", rng))
     walk1[0, 0] = 1.0  # TwoWayClassifier: platform 1
@@ -305,5 +327,5 @@ def test_a_stream_router_holds_the_platform_through_quiet_windows_across_calls()
     stream = Router(TwoWayClassifier(), experts, names, stream=True)
     assert stream(first)["platform"].tolist() == [0, 0, 0]
     out = stream(second)  # the next batch of the same stream: the memory carries over
-    assert out["platform"].tolist() == [0, 1, 0]  # the majority of the moving (0, 0, 1)
+    assert out["platform"].tolist() == [0, 0, 0]  # the majority of the moving (0, 0, 1), the moving one too
     assert torch.allclose(out["disp"][0], torch.full((3,), 1.0) + second[0, 3, :3])  # expert "a"

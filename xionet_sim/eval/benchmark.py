@@ -821,6 +821,9 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             extra["windows"] = len(picks)
             extra["correct"] = int(sum(k == truth for k in picks)) if truth is not None else None
             extra["mean_confidence"] = float(np.mean([c for _, _, c in src.decisions])) if picks else None
+            raw = getattr(getattr(src, "memory", None), "raw", None)
+            if raw is not None and truth is not None:
+                extra["classifier_correct"] = int(sum(k == truth for k in raw))
             return extra
 
         def run(seq):
@@ -967,8 +970,8 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
         row = value
         rows.append({**row, "group": task.group})
         if task.group == "main" and task.method == "X-IONet" and row.get("windows"):
-            decisions.append({k: row[k] for k in ("dataset", "sequence", "platform", "windows", "correct",
-                                                  "mean_confidence")})
+            decisions.append({k: row.get(k) for k in ("dataset", "sequence", "platform", "windows", "correct",
+                                                      "classifier_correct", "mean_confidence")})
         log(f"[eval {n}/{len(tasks)}] {task.method:>22s} {task.ref.name}/{task.name}: "
             f"ATE {row['ate']:.2f} m, RTE {row['rte']:.2f} m")
 

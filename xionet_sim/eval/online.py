@@ -460,7 +460,7 @@ class RoutedModels:
         m.load(x)
         if m.classifier is not None:
             k, confidence = m.route()
-            k = self.memory.decide(x, k)
+            k = self.memory.decide(x, k, i)
             self.decisions.append((i, k, confidence))
         else:
             k = 0
@@ -491,7 +491,7 @@ class RoutedModels:
         X = np.ascontiguousarray(np.stack([x for _, x, _ in windows]), dtype=np.float32)
         if m.classifier is not None:
             ks, confidences = m.route_many(X)
-            ks = np.array([src.memory.decide(x, int(k)) for (src, x, _), k in zip(windows, ks)], dtype=int)
+            ks = np.array([src.memory.decide(x, int(k), i) for (src, x, i), k in zip(windows, ks)], dtype=int)
             for (src, _, i), k, confidence in zip(windows, ks, confidences):
                 src.decisions.append((i, int(k), float(confidence)))
         else:

@@ -86,7 +86,7 @@ class RoutedSource:
     def measure(self, x: np.ndarray, i: int, j: int):
         xt = _as_tensor(x[None], self.device)
         index, confidence, _ = self.router.route(xt)
-        k = self.memory.decide(x, int(index[0]))
+        k = self.memory.decide(x, int(index[0]), i)
         self.decisions.append((i, k, float(confidence[0])))
         out = self.experts[self.platforms[k]](xt)
         return out["disp"][0].double().cpu().numpy(), _covariance_of(out, self.fixed_covs.get(self.platforms[k]))

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..data.store import atomic_path, write_json_atomic
 from ..errors import BenchmarkError
+from ..models.classifier import HOLD_S
 from . import sim_to_real, stats
 
 RESULTS_JSON = "results.json"
@@ -456,10 +457,12 @@ def routing_per_sequence(decisions: list[dict]) -> list[str]:
         return []
     acc = lambda r: r["correct"] / r["windows"]
     below = [r for r in scored if acc(r) < ROUTING_TARGET]
-    lines = [f"Per sequence, worst first: {len(below)} of {len(scored)} below {100 * ROUTING_TARGET:.0f} %.", "",
-             "| dataset | sequence | platform | windows | accuracy |", "|---|---|---|---:|---:|"]
+    alone = lambda r: "—" if r.get("classifier_correct") is None else f"{100.0 * r['classifier_correct'] / r['windows']:.2f} %"
+    lines = [f"Per sequence, worst first: {len(below)} of {len(scored)} routed below {100 * ROUTING_TARGET:.0f} %.", "",
+             "| dataset | sequence | platform | windows | routed | classifier alone |", "|---|---|---|---:|---:|---:|"]
     for r in sorted(scored, key=lambda r: (acc(r), r["dataset"], r["sequence"])):
-        lines.append(f"| {r['dataset']} | {r['sequence']} | {r['platform']} | {r['windows']} | {100.0 * acc(r):.2f} % |")
+        lines.append(f"| {r['dataset']} | {r['sequence']} | {r['platform']} | {r['windows']} | {100.0 * acc(r):.2f} % "
+                     f"| {alone(r)} |")
     return lines + [""]
 
 
@@ -579,15 +582,22 @@ def render_markdown(results: dict) -> str:
         lines += [""]
     lines += sim_to_real.report_lines(rows)
     if results.get("classification"):
-        per = defaultdict(lambda: [0, 0])
+        per = defaultdict(lambda: [0, 0, 0, 0])
         for r in results["classification"]:
             if r.get("correct") is not None:
                 per[r["platform"]][0] += r["correct"]
                 per[r["platform"]][1] += r["windows"]
+                if r.get("classifier_correct") is not None:
+                    per[r["platform"]][2] += r["classifier_correct"]
+                    per[r["platform"]][3] += r["windows"]
         lines += ["## Platform classification (windows routed during the EKF runs)", "",
-                  "| platform | windows | accuracy |", "|---|---:|---:|"]
-        for p, (c, n) in sorted(per.items()):
-            lines.append(f"| {p} | {n} | {100.0 * c / n:.2f} % |")
+                  ("Routed: the platform a window went to (the majority of the stream's last "
+                   f"{HOLD_S:.0f} s of classifier choices, `models.classifier.RoutingMemory`); "
+                   "classifier alone: its own choice for that window."), "",
+                  "| platform | windows | routed | classifier alone |", "|---|---:|---:|---:|"]
+        for p, (c, n, c_raw, n_raw) in sorted(per.items()):
+            alone = f"{100.0 * c_raw / n_raw:.2f} %" if n_raw else "—"
+            lines.append(f"| {p} | {n} | {100.0 * c / n:.2f} % | {alone} |")
         lines += [""] + routing_per_sequence(results["classification"])
     if results.get("coverage"):
         lines += ["## Uncertainty: 3-sigma coverage of predicted displacement covariances (test windows)", "",

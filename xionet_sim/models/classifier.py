@@ -150,32 +150,55 @@ def quiet_windows(x) -> np.ndarray:
     return np.linalg.norm(a.std(axis=-1), axis=-1) < QUIET_ACCEL_STD
 
 
-HOLD_WINDOWS = 10
-"""Moving windows whose platforms a quiet window takes the majority of (1 s of filter updates at
-10 Hz): one misrouted window at the end of a movement (a runner slowing down) does not decide
-the whole standstill that follows."""
+HOLD_S = 5.0
+"""Seconds of recent moving windows whose majority platform routes a window. A platform does
+not change from one second to the next (a phone does not leave a person for a robot mid-stride,
+and moving it takes longer than this), while a classifier trained on simulation misroutes
+scattered single windows of real data: on the shared real running-pocket recording, classifiers
+trained with five seeds on the same simulated set routed 79-99 % of its 1 s windows, with the
+errors spread over the whole run. The majority over 5 s lets a true change through within
+about 2.5 s."""
+HOLD_RATE_HZ = 200.0
+"""Sample rate of the window starts the memory is given (the canonical rate of the windows)."""
 
 
 @dataclass
 class RoutingMemory:
-    """Per-stream routing: a window with no gait (:func:`quiet_windows`) keeps the platform that
-    the last :data:`HOLD_WINDOWS` windows with one were routed to (their majority; a tie goes to
-    the most recent), because a platform does not change while it stands still and the
-    classifier has nothing to go on there; every other window takes the classifier's choice.
-    Until a stream's first moving window there is nothing to keep, and the classifier decides.
-    Streaming sources (the EKF's) use it, and a :class:`Router` built with ``stream=True``."""
+    """Per-stream routing: a platform holds for a while. A moving window goes to the majority
+    platform that the classifier chose for the stream's moving windows of the last
+    :data:`HOLD_S` seconds, itself included (a tie goes to its own choice); a window with no gait
+    (:func:`quiet_windows`), where the classifier has nothing to go on, keeps that majority
+    (a tie to the most recent). Until a stream's first moving window there is nothing to keep,
+    and the classifier decides. ``raw`` keeps the classifier's own choice for every window, so
+    a report can give its accuracy beside the routed one. Streaming sources (the EKF's) use it,
+    and a :class:`Router` built with ``stream=True``.
 
-    recent: list[int] = field(default_factory=list)
+    ``decide(x, k, i)``: ``i`` is the window's first sample (at :data:`HOLD_RATE_HZ`); without
+    it the windows are taken as consecutive, one window length apart."""
 
-    def decide(self, x, k: int) -> int:
+    recent: list[tuple[int, int]] = field(default_factory=list)
+    raw: list[int] = field(default_factory=list)
+    _next: int = 0
+
+    def decide(self, x, k: int, i: int | None = None) -> int:
+        k = int(k)
+        if i is None:
+            i = self._next
+        self._next = int(i) + int(np.shape(x)[-1])
+        self.raw.append(k)
         if bool(quiet_windows(x)):
-            if not self.recent:
-                return int(k)
-            votes = {c: self.recent.count(c) for c in self.recent}
-            top = max(votes.values())
-            return next(c for c in reversed(self.recent) if votes[c] == top)
-        self.recent = (self.recent + [int(k)])[-HOLD_WINDOWS:]
-        return int(k)
+            return self._majority(None) if self.recent else k
+        horizon = int(i) - round(HOLD_S * HOLD_RATE_HZ)
+        self.recent = [(j, c) for j, c in self.recent if j > horizon] + [(int(i), k)]
+        return self._majority(k)
+
+    def _majority(self, tie: int | None) -> int:
+        choices = [c for _, c in self.recent]
+        votes = {c: choices.count(c) for c in choices}
+        top = max(votes.values())
+        if tie is not None and votes.get(tie) == top:
+            return tie
+        return next(c for c in reversed(choices) if votes[c] == top)
 
 
 PRESETS = {
