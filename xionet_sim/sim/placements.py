@@ -147,9 +147,11 @@ PLACEMENTS: dict[str, Placement] = {
         Placement("front_pocket", "front_pocket", _FRONT_POCKET_R, wobble_rot_rad=0.03, wobble_pos_m=0.003,
                   wobble_hz=2.5, gait_rock_rad=(0.1, 0.05), ring_gain=0.6, jolt_rad=0.075),
         # the gluteal pocket tips with hip flexion (about +-0.35 rad when walking) more than the
-        # pelvis does: 0.2 rad left |gyro| p95 25-34 % below real back-pocket recordings
+        # pelvis does: 0.2 rad left |gyro| p95 25-34 % below real back-pocket recordings. A back
+        # pocket holds the phone tighter than a front one: the front pockets' jolt (0.075 rad)
+        # gave it 8x the real gyro power at 10-20 Hz (benchmarks/bench_pocket_gyro.py)
         Placement("back_pocket", "back_pocket", _BACK_POCKET_R, wobble_rot_rad=0.03, wobble_pos_m=0.003,
-                  wobble_hz=2.5, gait_rock_rad=(0.3, 0.06), ring_gain=0.23, jolt_rad=0.075),
+                  wobble_hz=2.5, gait_rock_rad=(0.3, 0.06), ring_gain=0.23, jolt_rad=0.04),
         Placement("bag", "torso_back", _BAG_R, wobble_rot_rad=0.05, wobble_pos_m=0.006, wobble_hz=2.0,
                   gait_rock_rad=(0.04, 0.04), ring_gain=0.2),
         # the fist nods at each foot strike about the compliant wrist (gait_rock x term)
