@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xionet_sim.commands.realism import _preset_for
 from xionet_sim.data.formats import tyrex
 from xionet_sim.data.formats.reading import read_dataset
 from xionet_sim.data.sequence import CANONICAL_RATE_HZ, resample
@@ -34,7 +35,6 @@ from xionet_sim.sim.pedestrian import simulate_sequence
 BANDS_HZ = ((0.5, 2.2), (2.2, 3.5), (3.5, 6.5), (6.5, 10.0), (10.0, 20.0))
 """Stride and step frequencies, the step's harmonics, the jolts, the ringing."""
 POCKET_MODES = ("front_pocket", "back_pocket", "running_pocket")
-PRESET = {"nexus5": "nexus5", "iphone5": "phone"}
 
 
 def gyro_band_power(X: np.ndarray) -> np.ndarray:
@@ -60,7 +60,7 @@ def main() -> None:
         if not real:
             print(f"{mode}: no real recording in {args.path}")
             continue
-        preset = PRESET.get(str(real[0].meta.get("phone") or "").lower(), "phone")
+        preset = _preset_for(real[0], "auto")
         # the standing lead-in and lead-out of the real protocol: 3 windows off each end
         p_real = gyro_band_power(np.concatenate([network_only_windows(s)[1][3:-3] for s in real]))
         sims = [simulate_sequence("pedestrian", args.duration, 17 * i + plc.PLACEMENT_CODES[mode], preset,

@@ -821,9 +821,7 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             extra["windows"] = len(picks)
             extra["correct"] = int(sum(k == truth for k in picks)) if truth is not None else None
             extra["mean_confidence"] = float(np.mean([c for _, _, c in src.decisions])) if picks else None
-            raw = getattr(getattr(src, "memory", None), "raw", None)
-            if raw is not None and truth is not None:
-                extra["classifier_correct"] = int(sum(k == truth for k in raw))
+            extra["classifier_correct"] = int(sum(k == truth for k in src.memory.raw)) if truth is not None else None
             return extra
 
         def run(seq):

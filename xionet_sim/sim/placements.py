@@ -81,8 +81,8 @@ class Placement:
         jolt_rad: amplitude of the phone's rocking in its pocket after a nominal walking foot strike
             of the leg it lies on (``walker.JOLT_SIDE``; running strikes rock it three times as
             far): fabric over soft tissue holds it, not a bolt. Without it the simulated pocket
-            phone's gyro had a tenth to a thirtieth of a real one's power at 3.5-20 Hz on every
-            axis, walking and running alike.
+            phone's gyro had 0.1-0.6x a real one's power at 3.5-20 Hz walking and 0.03-0.9x
+            running (``benchmarks/bench_pocket_gyro.py``).
         arm: right-arm pose while the phone is in this placement (``None``: natural swing).
         running: this placement implies a running gait.
         cadence_factor: people walk slower while looking at a phone (Schabrun et al. 2014: texting

@@ -496,7 +496,7 @@ class Walker:
         ring = gabor_pulses(t, onsets, amps, p.heel_strike_hz, HEEL_SIGMA_S) * (1.0 / (2.0 * np.pi * p.heel_strike_hz) ** 2)
         impact = gabor_pulses(t, onsets, amps * (p.impact_mps2 / p.heel_strike_mps2), 0.0, IMPACT_SIGMA_S, np.pi / 2)
         impact = impact * (-(IMPACT_SIGMA_S**2))
-        jolts = self._jolt_pulses(t)
+        jolts = self._jolt_pulses(t, onsets, amps)
         heel = impact + ring * PELVIS_RING_FRACTION
         heel_r = self._side_pulses(t, 0)
         heel_l = self._side_pulses(t, 1)
@@ -609,17 +609,17 @@ class Walker:
         self._phase_prev = float(phi[-1])
         return steps
 
-    def _jolt_pulses(self, t) -> dict[str, dict[str, Jet]]:
+    def _jolt_pulses(self, t, onsets: np.ndarray, amps: np.ndarray) -> dict[str, dict[str, Jet]]:
         """Rotation of a pocket phone relative to its slot (rad, per unit ``jolt_rad``): after each
         foot strike it rocks about a random axis (unit RMS over the three), at ``jolt_hz``, scaled
         with the strike's strength relative to a nominal walking one (running strikes are three
-        times that, as the ringing)."""
+        times that, as the ringing). ``onsets``, ``amps``: the times and strengths of
+        ``self._onsets``, as :meth:`advance` has them."""
         if not self._onsets:
             return {}
         p = self.params
-        onsets = np.array([o[0] for o in self._onsets])
         sides = np.array([o[1] for o in self._onsets])
-        strength = np.array([o[2] for o in self._onsets]) / p.heel_strike_mps2
+        strength = amps / p.heel_strike_mps2
         axes = np.array([o[3] for o in self._onsets])
         out = {}
         for slot, side in JOLT_SIDE.items():
