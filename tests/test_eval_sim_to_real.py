@@ -1,5 +1,5 @@
 """The leave-one-recording-out sim-to-real experiment (issue 15, item 6): folds that never show
-the left-out recording to training or checkpoint selection, three training sources scored on it
+the left-out recording to training or checkpoint selection, four training sources scored on it
 through the same filter, and the report's table."""
 
 import json
@@ -76,14 +76,24 @@ def test_folds_train_on_the_other_recordings_and_score_the_left_out_one(loo_run)
         assert sorted((r["method"], r["sequence"]) for r in rows) == sorted(
             (arm, f["left_out"]) for arm in ARMS for f in folds)
         assert all(np.isfinite(r["ate"]) or r["diverged"] for r in rows)
-    # sim only is the suite's own expert; the two others are one model per fold
+    # sim only is the suite's own expert; the others are one model per fold
     for f in folds:
-        for kind in ("real", "sim+real"):
+        for kind in ("real", "sim+real", "sim-then-real"):
             assert f"loo/tyrex/{f['left_out']}/{kind}" in results["models"]
+        # sim, then real starts from the simulation-only expert's checkpoint and learns from the
+        # fold's real recordings alone
+        from xionet_sim.train.checkpoint import read_checkpoint
+
+        tuned = read_checkpoint(out / results["models"][f"loo/tyrex/{f['left_out']}/sim-then-real"]["checkpoint"])
+        parent = out / results["models"]["expert/pedestrian"]["checkpoint"]
+        assert tuned["provenance"]["init_from"]["path"] == str(parent.resolve())
+        assert sorted(tuned["provenance"]["splits"]["train"]) == sorted(f["train"])
+        assert tuned["config"]["lr"] == pytest.approx(0.1 * 1e-3)  # sim_to_real_finetune_lr's default tenth
     arms = loo["arms"]
     assert set(arms) == set(ARMS) and all(arms[a]["ekf"]["n"] == 2 and arms[a]["network"]["n"] == 2 for a in ARMS)
-    assert {(p["other"], p["scored"], p["metric"]) for p in loo["paired"]} == {
-        (o, s, m) for o in ("real only", "sim only") for s in ("ekf", "network") for m in ("ate", "rte")}
+    assert {(p["arm"], p["other"], p["scored"], p["metric"]) for p in loo["paired"]} == {
+        (a, o, s, m) for a in ("sim + real", "sim, then real") for o in ("real only", "sim only")
+        for s in ("ekf", "network") for m in ("ate", "rte")}
     md = (out / "results.md").read_text()
     assert "## Sim-to-real, leave one recording out" in md and "| left-out recording |" in md
     assert all(f"| {f['left_out']} |" in md for f in folds)
@@ -95,3 +105,6 @@ def test_fold_count_is_validated(tyrex_root):
 
     with pytest.raises(BenchmarkError, match="sim_to_real_folds"):
         loo_suite(tyrex_root, sim_to_real_loo=True, sim_to_real_folds=-1).validate()
+    for bad in (0.0, 1.5, True):
+        with pytest.raises(BenchmarkError, match="sim_to_real_finetune_lr"):
+            loo_suite(tyrex_root, sim_to_real_loo=True, sim_to_real_finetune_lr=bad).validate()

@@ -132,6 +132,36 @@ def test_early_stopping_and_schedules(store, tmp_path):
     assert cos.history[1]["lr"] < cos.history[0]["lr"]
 
 
+def test_fine_tuning_starts_from_the_checkpoint_and_refuses_another_model(store, tmp_path):
+    parent = train(_config(store, epochs=1), tmp_path / "parent", progress=False)
+    start = read_checkpoint(parent.checkpoint)["state_dict"]
+    # an lr too small to change float32 weights: the fine-tuned run ends where it started, which
+    # must be the parent's weights (input standardisation included), not a fresh initialisation
+    tuned = train(_config(store, epochs=1, lr=1e-15, init_from=str(parent.checkpoint)), tmp_path / "tuned",
+                  progress=False)
+    ck = read_checkpoint(tuned.last_checkpoint)
+    assert all(torch.equal(start[k], ck["state_dict"][k]) for k in start)
+    assert ck["provenance"]["init_from"]["path"] == str(parent.checkpoint.resolve())
+    assert len(ck["provenance"]["init_from"]["sha256"]) == 64
+    fresh = read_checkpoint(train(_config(store, epochs=1, lr=1e-15), tmp_path / "fresh", progress=False)
+                            .last_checkpoint)["state_dict"]
+    assert not all(torch.equal(start[k], fresh[k]) for k in start)
+    # another preset, or a file that is not a checkpoint: a config error naming the field
+    with pytest.raises(ConfigError, match="init_from.*cpu_full"):
+        train(_config(store, preset="cpu_full", init_from=str(parent.checkpoint)), tmp_path / "other", progress=False)
+    junk = tmp_path / "junk.pt"
+    junk.write_text("not a checkpoint")
+    with pytest.raises(ConfigError, match="init_from.*junk.pt"):
+        train(_config(store, init_from=str(junk)), tmp_path / "junk", progress=False)
+    assert not (tmp_path / "other" / "last.pt").exists() and not (tmp_path / "junk" / "last.pt").exists()
+    # the command line: --init-from
+    out = tmp_path / "cli"
+    assert cli_main(["train", "--model", "xionet", "--preset", "cpu", "--data", str(store.root), "--epochs", "1",
+                     "--max-windows", "32", "--batch-size", "16", "--init-from", str(parent.checkpoint),
+                     "--out", str(out), "--no-progress"]) == 0
+    assert read_checkpoint(out / "last.pt")["provenance"]["init_from"]["path"] == str(parent.checkpoint.resolve())
+
+
 def test_sampler_shards_cover_the_epoch_subset():
     full = EpochSampler(103, seed=1, max_items=50)
     full.set_epoch(4)

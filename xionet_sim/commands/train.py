@@ -19,6 +19,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"))
     p.add_argument("--out", required=True, help="run directory (checkpoints, history)")
+    p.add_argument("--init-from", metavar="CKPT",
+                   help="start from this checkpoint's weights (same model and preset): fine-tuning")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
@@ -26,7 +28,7 @@ def register(subparsers) -> None:
 
 OPTION_FIELDS = {"model": "model", "preset": "preset", "data": "data", "platform": "platforms", "epochs": "epochs",
                  "max_windows": "max_windows_per_epoch", "batch_size": "batch_size", "lr": "lr", "seed": "seed",
-                 "device": "device"}
+                 "device": "device", "init_from": "init_from"}
 
 
 def config_from_args(args):

@@ -98,6 +98,11 @@ class TrainJob:
     refs: list[DataRef]
     task: str = "regressor"
     platforms: list[str] | None = None
+    init_from: str | None = None
+    """Label of a job of an earlier :meth:`Harness.train_all` call whose checkpoint starts this
+    one (fine-tuning); None: random initialisation."""
+    lr_factor: float = 1.0
+    """This job's learning rate as a factor of the suite's (fine-tuning's smaller steps)."""
 
 
 @dataclass
@@ -349,6 +354,12 @@ class Harness:
             raise BenchmarkError(f"suite {self.suite.name}: no training data for {job.label}")
         budget = self.suite.training
         has_val = any(DatasetStore(r.path).names(split="val") for r in job.refs)
+        parent = None
+        if job.init_from is not None:
+            parent = self.models.get(job.init_from)
+            if parent is None:
+                raise BenchmarkError(f"suite {self.suite.name}: {job.label} starts from {job.init_from}, which is not "
+                                     "trained yet (train it in an earlier train_all call)")
         cfg = TrainConfig(
             val_split="val" if has_val else "",
             model=job.spec.model,
@@ -360,9 +371,12 @@ class Harness:
             loss="auto" if job.task == "classifier" else job.spec.loss,
             loss_params=dict(job.spec.loss_params),
             seed=self.suite.seed,
-            **budget.train_kwargs(job.task, job.spec.loss),
+            init_from="" if parent is None else str(parent.checkpoint),
+            **(budget.train_kwargs(job.task, job.spec.loss) | {"lr": budget.lr * job.lr_factor}),
         )
-        key = content_key("train", to_dict(cfg) | {"data": [r.key for r in job.refs], "threads": self.stage_threads},
+        # stores and the parent by content key, not by path: the key must not depend on --out
+        key = content_key("train", to_dict(cfg) | {"data": [r.key for r in job.refs], "threads": self.stage_threads,
+                                                   "init_from": None if parent is None else parent.key},
                           source_fingerprint(*STAGE_SOURCES["train"]))
         return cfg, key, self.cache.dir("train", key)
 
@@ -791,6 +805,10 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
                 jobs.append(TrainJob(fold_label(f, "sim + real"), suite.expert, h.stores("pedestrian") + [f.train_ref]))
 
     trained = h.train_all(jobs, workers=suite.workers)
+    if folds:  # fine-tuned from the simulation-only expert, so after it
+        trained |= h.train_all([TrainJob(fold_label(f, "sim, then real"), suite.expert, [f.train_ref],
+                                         init_from="expert/pedestrian", lr_factor=exp.sim_to_real_finetune_lr)
+                                for f in folds], workers=suite.workers)
     classifier = trained.get("classifier")
     experts = {p: trained[f"expert/{p}"] for p in platforms}
     baselines = {b.title: trained[b.title] for b in suite.baselines}
@@ -948,12 +966,12 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             run = runner(ref) if runner is error_free_oracle_runner else runner
             tasks.append(EvalTask(title, key_parts, ref, name, run, group))
     if folds:
-        from .sim_to_real import GROUP, GROUP_NETWORK
+        from .sim_to_real import ARMS, GROUP, GROUP_NETWORK
 
         sim_only_runner = single_runner(experts["pedestrian"], "pedestrian")
         sim_only_network = network_gt_attitude_runner({"pedestrian": experts["pedestrian"]}, routed=False)
         for f in folds:
-            for arm in ("sim only", "real only", "sim + real"):
+            for arm in ARMS:
                 tm = experts["pedestrian"] if arm == "sim only" else trained[fold_label(f, arm)]
                 ekf_run = sim_only_runner if arm == "sim only" else single_runner(tm, "pedestrian")
                 net_run = sim_only_network if arm == "sim only" else network_gt_attitude_runner(

@@ -7,11 +7,16 @@ budget are scored on it, each through the same filter:
 - ``sim only``: the suite's own expert, trained on the simulated sets alone (one model for all
   folds: it never sees a real recording);
 - ``real only``: trained on the other real recordings alone;
-- ``sim + real``: trained on the simulated sets and the other real recordings together.
+- ``sim + real``: trained on the simulated sets and the other real recordings together;
+- ``sim, then real``: the ``sim only`` expert fine-tuned on the other real recordings (its
+  weights and input standardisation start the run; the same recipe and steps as ``real only``).
 
 Every model gets the same number of optimiser steps (the suite's budget), so ``sim + real``
 against ``real only`` asks whether the simulated data are worth the share of the steps they
-take. A fold's real recordings are split into training recordings and one validation recording
+take. ``sim, then real`` asks how a user with a few real recordings would use the simulator:
+pre-train once on simulation (those steps are shared by every fold, as a released
+simulation-trained model would be), then fine-tune; against ``real only`` it has the
+pre-training's steps on top of the same real steps. A fold's real recordings are split into training recordings and one validation recording
 (the next one in name order after the left-out one), which picks the checkpoint of the two
 fold models; the left-out recording is never seen in training or selection.
 """
@@ -24,8 +29,11 @@ from pathlib import Path
 from ..data.store import DatasetStore
 from .cache import content_key
 
-ARMS = ("sim only", "real only", "sim + real")
-"""The three training sources of a fold, in table order."""
+ARMS = ("sim only", "real only", "sim + real", "sim, then real")
+"""The training sources of a fold, in table order."""
+WITH_SIM_AND_REAL = ("sim + real", "sim, then real")
+"""The arms that use both, each compared with the two that use one."""
+LABEL_SUFFIX = {"real only": "real", "sim + real": "sim+real", "sim, then real": "sim-then-real"}
 
 GROUP = "sim_to_real_loo"
 """Row group of the fold scores through the filter."""
@@ -94,14 +102,15 @@ def build_folds(h, max_folds: int = 0) -> tuple[list[Fold], list[str]]:
 
 
 def fold_label(fold: Fold, arm: str) -> str:
-    """The model label of a fold's ``real only`` or ``sim + real`` expert."""
-    return f"loo/{fold.test_ref.name}/{fold.left_out}/{'real' if arm == 'real only' else 'sim+real'}"
+    """The model label of a fold's expert of ``arm`` (every arm but ``sim only``)."""
+    return f"loo/{fold.test_ref.name}/{fold.left_out}/{LABEL_SUFFIX[arm]}"
 
 
 def summary(rows: list[dict]) -> dict | None:
     """Per real set: each arm's mean ATE/RTE/drift with bootstrap intervals, through the filter
     and network-only with the true attitude, the per-fold ATEs, and the paired comparisons of
-    ``sim + real`` against the two others (None without fold rows)."""
+    each arm of :data:`WITH_SIM_AND_REAL` against the two single-source arms (None without fold
+    rows)."""
     from . import report, stats
 
     if not any(r.get("group") == GROUP for r in rows):
@@ -120,15 +129,16 @@ def summary(rows: list[dict]) -> dict | None:
                     cells[where]["per_fold_ate"] = c["per_sequence"]["ate"]
             arms[arm] = cells
         paired = []
-        for where, agg in (("ekf", ekf), ("network", net)):
-            ref = agg.get("sim + real", {}).get(ds)
-            for other in ("real only", "sim only"):
-                c = agg.get(other, {}).get(ds)
-                if ref is None or c is None:
-                    continue
-                for m in report.METRICS:
-                    cmp = stats.paired_comparison(ref["per_sequence"][m], c["per_sequence"][m])
-                    paired.append({"scored": where, "other": other, "metric": m, **cmp})
+        for arm in WITH_SIM_AND_REAL:
+            for where, agg in (("ekf", ekf), ("network", net)):
+                ref = agg.get(arm, {}).get(ds)
+                for other in ("real only", "sim only"):
+                    c = agg.get(other, {}).get(ds)
+                    if ref is None or c is None:
+                        continue
+                    for m in report.METRICS:
+                        cmp = stats.paired_comparison(ref["per_sequence"][m], c["per_sequence"][m])
+                        paired.append({"arm": arm, "scored": where, "other": other, "metric": m, **cmp})
         out[ds] = {"arms": arms, "paired": paired}
     return out
 
@@ -142,9 +152,11 @@ def report_lines(rows: list[dict]) -> list[str]:
         return []
     lines = ["## Sim-to-real, leave one recording out", "",
              ("Per fold one real recording is left out and scored by pedestrian experts trained on simulation "
-              "alone, on the other real recordings alone (one of them for checkpoint selection), and on both; "
-              "same expert, same steps, same filter. Mean over folds [95 % bootstrap interval]; drift is the "
-              "final error as % of the distance walked."), ""]
+              "alone, on the other real recordings alone (one of them for checkpoint selection), on both mixed, "
+              "and by the simulation-only expert fine-tuned on the other real recordings (sim, then real: the "
+              "real-only steps on top of the shared pre-training); same expert, same steps per training, same "
+              "filter. Mean over folds [95 % bootstrap interval]; drift is the final error as % of the distance "
+              "walked."), ""]
     for ds, per in s.items():
         lines += [f"### {ds}", "", ("| training data | folds | ATE (m) | RTE (m) | drift (%) | diverged | "
                   "ATE network-only, true attitude (m) |"), "|---|---:|---:|---:|---:|---:|---:|"]
@@ -164,19 +176,22 @@ def report_lines(rows: list[dict]) -> list[str]:
         for k in folds:
             lines.append(f"| {k} | " + " | ".join(_fmt((per["arms"][a].get("ekf") or {}).get("per_fold_ate", {}).get(k))
                                                   for a in ARMS) + " |")
-        lines += ["", ("| sim + real vs | scored | metric | pairs | wins / losses / ties | mean difference (m) | "
-                  "Wilcoxon p |"), "|---|---|---|---:|---:|---:|---:|"]
+        lines += ["", ("| arm | vs | scored | metric | pairs | wins / losses / ties | mean difference (m) | "
+                  "Wilcoxon p |"), "|---|---|---|---|---:|---:|---:|---:|"]
         for r in per["paired"]:
             p = "—" if r["p"] is None else f"{r['p']:.3g}" + (" (low power)" if r["low_power"] else "")
-            lines.append(f"| {r['other']} | {'filter' if r['scored'] == 'ekf' else 'network, true attitude'} | "
+            lines.append(f"| {r.get('arm', 'sim + real')} | {r['other']} | "
+                         f"{'filter' if r['scored'] == 'ekf' else 'network, true attitude'} | "
                          f"{r['metric'].upper()} | {r['pairs']} | {r['wins']} / {r['losses']} / {r['ties']} | "
                          f"{_fmt(r['mean_diff'])} | {p} |")
-        head = next((r for r in per["paired"] if r["scored"] == "ekf" and r["other"] == "real only"
-                     and r["metric"] == "ate"), None)
-        if head is not None and head["pairs"]:
-            verdict = ("pays off" if head["mean_diff"] < 0 and head["p"] is not None and head["p"] < 0.05 else
-                       "does not pay off significantly" if head["mean_diff"] < 0 else "does not pay off")
-            lines += ["", (f"On {ds} the simulator {verdict}: sim + real beats real only in {head['wins']} of "
-                           f"{head['pairs']} folds (mean ATE difference {head['mean_diff']:+.2f} m).")]
+        lines.append("")
+        for arm in WITH_SIM_AND_REAL:
+            head = next((r for r in per["paired"] if r.get("arm", "sim + real") == arm and r["scored"] == "ekf"
+                         and r["other"] == "real only" and r["metric"] == "ate"), None)
+            if head is not None and head["pairs"]:
+                verdict = ("pays off" if head["mean_diff"] < 0 and head["p"] is not None and head["p"] < 0.05 else
+                           "does not pay off significantly" if head["mean_diff"] < 0 else "does not pay off")
+                lines.append(f"On {ds}, {arm}: the simulator {verdict}; {arm} beats real only in {head['wins']} "
+                             f"of {head['pairs']} folds (mean ATE difference {head['mean_diff']:+.2f} m).")
         lines += [""]
     return lines

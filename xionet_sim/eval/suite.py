@@ -172,6 +172,11 @@ class Experiments:
             simulation alone, on the other recordings alone and on both, scored on it.
         sim_to_real_folds: with ``sim_to_real_loo``, the first this many recordings of a set
             (in name order) are left out in turn (0: every recording, the experiment proper).
+        sim_to_real_finetune_lr: the ``sim, then real`` arm's learning rate as a factor of the
+            suite's ``lr`` (same schedule and steps). 0.1, fine-tuning's usual tenth: at the
+            full rate the fine-tuned expert's best validation epoch was its first or second
+            in 4 of 8 folds (never so for a real-only model): the later, faster steps unlearnt
+            what the pre-training gave (see the README).
         max_test_sequences: cap per dataset on sequences scored (0 = all).
         oracle_ladder: score the rungs below the pipeline on every test sequence (the filter on
             true displacements of the IMU and of the target, the network with the true
@@ -193,6 +198,7 @@ class Experiments:
     sim_to_real: bool = False
     sim_to_real_loo: bool = False
     sim_to_real_folds: int = 0
+    sim_to_real_finetune_lr: float = 0.1
     max_test_sequences: int = 0
     inference: str = "torch"
 
@@ -261,6 +267,10 @@ class Suite:
             if not all(importlib.util.find_spec(m) for m in ("onnx", "onnxruntime")):
                 raise BenchmarkError(f"{where}: [experiments] inference = 'onnx' needs onnxruntime and onnx: "
                                      "pip install 'xionet-sim[onnx]' (make demo installs them), or set inference = 'torch'")
+        v = self.experiments.sim_to_real_finetune_lr
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 1:
+            raise BenchmarkError(f"{where}: [experiments] field 'sim_to_real_finetune_lr' must be a factor in (0, 1], "
+                                 f"got {v!r}")
         for f in ("max_test_sequences", "sim_to_real_folds"):
             v = getattr(self.experiments, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:

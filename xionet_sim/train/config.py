@@ -80,6 +80,11 @@ class TrainConfig:
             stored in the checkpoint); 0 keeps the identity (raw inputs, as before format 2).
             Regressors only: the classifier keeps the identity (its first BatchNorm standardises
             already, and a fitted input cost it accuracy in test_models_classifier_sim).
+        init_from: a checkpoint of the same model, preset and overrides whose weights (input
+            standardisation included: the weights were fitted to it) start a fresh run in place
+            of the random initialisation: fine-tuning, e.g. a simulation-trained expert on a few
+            real recordings. Empty: random initialisation. Ignored on ``resume`` (``last.pt``
+            holds the weights then).
     """
 
     model: str = "xionet"
@@ -116,6 +121,7 @@ class TrainConfig:
     deterministic: bool = True
     augment: Augment = field(default_factory=Augment)
     input_norm_windows: int = 2048
+    init_from: str = ""
 
     def __post_init__(self):
         checks = [
@@ -144,6 +150,7 @@ class TrainConfig:
             if not ok:
                 raise ConfigError(f"train config: field '{name}' is {getattr(self, name)!r}, expected {expected}")
         self.data = tuple(str(d) for d in self.data)
+        self.init_from = str(self.init_from)
         self.platforms = tuple(self.platforms)
 
 

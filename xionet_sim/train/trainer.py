@@ -39,7 +39,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from .. import lifecycle
 from ..config import to_dict
 from ..data.store import atomic_path, write_json_atomic
-from ..errors import ConfigError, TrainingError
+from ..errors import ConfigError, ModelError, TrainingError
 from ..models import losses, registry
 from .checkpoint import load_weights, read_checkpoint, save_checkpoint, unwrap
 from .config import TrainConfig
@@ -332,7 +332,9 @@ def _train(config, out_dir, resume, progress, datasets, device, dist_info: _Dist
     steps_per_epoch = math.ceil(len(sampler) / config.batch_size)
     torch.manual_seed(epoch_seed(config.seed, 0, INIT_STREAM))  # initialisation
     model = registry.build(config.model, config.preset, **overrides).to(device)
-    if not resume and config.input_norm_windows and task == "regressor":  # see TrainConfig.input_norm_windows
+    if not resume and config.init_from:
+        provenance["init_from"] = init_from_checkpoint(model, config, overrides)
+    elif not resume and config.input_norm_windows and task == "regressor":  # see TrainConfig.input_norm_windows
         fit_input_norm(model, train_ds, config.input_norm_windows)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = make_scheduler(optimizer, config, steps_per_epoch)
@@ -447,6 +449,29 @@ def fit_input_norm(model: nn.Module, ds: Dataset, max_windows: int) -> None:
         ds.set_epoch(0)
     idx = EpochSampler(len(ds), 0, shuffle=False, max_items=max_windows).indices()
     unwrap(model).input_norm.fit(torch.stack([torch.as_tensor(ds[i]["x"]) for i in idx]))
+
+
+def init_from_checkpoint(model: nn.Module, config: TrainConfig, overrides: dict[str, Any]) -> dict[str, str]:
+    """Load ``config.init_from``'s weights into the freshly built ``model`` (fine-tuning) and
+    return its provenance record; a checkpoint of another model, preset or overrides is a
+    config error (its weights would not fit, or would fit a different network)."""
+    path = Path(config.init_from)
+    try:
+        ck = read_checkpoint(path)
+    except ModelError as exc:
+        raise ConfigError(f"train config: field 'init_from': {exc}") from None
+    theirs = (ck["model"], ck["preset"], _plain(dict(ck["overrides"])))
+    ours = (config.model, config.preset, _plain(dict(overrides)))
+    if theirs != ours:
+        raise ConfigError(f"train config: field 'init_from' is {str(path)!r}, a checkpoint of model/preset/overrides "
+                          f"{theirs[0]}/{theirs[1]} {theirs[2]}; this run trains {ours[0]}/{ours[1]} {ours[2]}")
+    try:
+        load_weights(model, ck)
+    except RuntimeError as exc:
+        raise ConfigError(f"train config: field 'init_from' is {str(path)!r}, whose 'state_dict' does not fit "
+                          f"{config.model}/{config.preset} ({' '.join(str(exc).split())[:200]})") from None
+    return {"path": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "epoch": str(ck.get("epoch"))}
 
 
 def _print_epoch(row: dict[str, Any]) -> None:
