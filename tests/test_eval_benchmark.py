@@ -46,8 +46,11 @@ def test_report_written_with_every_piece(tiny_run):
                  "ladder.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     methods = {r["method"] for r in results["rows"]}
-    # the oracle ladder runs by default, with every baseline's rung (d): the network alone
-    assert methods == {"X-IONet", "RoNIN-ResNet", "RoNIN-ResNet w/o EKF", *LADDER}
+    # the oracle ladder runs by default, with every baseline's rung (d): the network alone; and
+    # the floor of every test sequence, standing still
+    assert methods == {"X-IONet", "RoNIN-ResNet", "RoNIN-ResNet w/o EKF", "standing still", *LADDER}
+    still = [r for r in results["rows"] if r["method"] == "standing still"]
+    assert still and all(r["group"] == "reference" and r["ate"] > 0 for r in still)
     for r in results["rows"]:
         # a diverged filter is stopped and scored as failed (NaN), never as a finite absurd number
         assert (np.isfinite(r["ate"]) and np.isfinite(r["rte"]) and r["ate"] >= 0) or (
@@ -60,6 +63,7 @@ def test_report_written_with_every_piece(tiny_run):
     assert saved["git_revision"] and saved["machine"]["cpus"] and saved["timings"]["total_s"] > 0
     md = (out / "results.md").read_text()
     assert "## Main table" in md and "X-IONet" in md and "Metric definitions" in md
+    assert "### Reference: standing still" in md
     assert "## Oracle ladder" in md and "the largest step is rung" in md and "## EKF update counts" in md
     versus = {r["method"]: r for r in saved["statistics"]["ekf_vs_network_only"]}
     assert set(versus) == {"X-IONet", "RoNIN-ResNet"} and all(r["pairs"] == 1 for r in versus.values())

@@ -331,3 +331,37 @@ def test_window_errors_are_split_by_carrying_mode_and_walking():
     assert "| Huber-Gaussian | quadruped | 4 | 0.100 |" in text
     assert window_error_lines([{"loss": "x", "platform": "p", "windows": 1, "coverage_3sigma": [1.0] * 3,
                                 "mean_nees": 3.0}]) == []  # results from before the split
+
+
+def test_standing_still_is_the_start_point_and_the_report_flags_cells_above_it(tmp_path, synthetic_sequence):
+    """The reference any odometry must beat: the start position held on every sample from the
+    first with ground truth; its ATE is the RMS distance from that start (a closed form), and
+    the report names the main-table cells that do not beat it on their dataset."""
+    from xionet_sim.eval import metrics
+    from xionet_sim.eval.benchmark import score
+    from xionet_sim.eval.pipeline import standing_still
+    from xionet_sim.eval.report import REFERENCE_GROUP, STANDING_STILL
+
+    seq = synthetic_sequence
+    valid = seq.valid.copy()
+    valid[:7] = False
+    traj = standing_still(seq.replace(gt_valid=valid))
+    p = seq.target_p
+    assert traj.t[0] == seq.t[7] and np.array_equal(traj.p_est, np.broadcast_to(p[7], traj.p_est.shape))
+    s = score(traj, 5.0)
+    ok = traj.valid
+    assert s["ate"] == pytest.approx(np.sqrt(np.mean(np.sum((p[7:][ok] - p[7]) ** 2, axis=1))))
+    assert s["ate"] == pytest.approx(metrics.ate(traj.p_est[ok], traj.p_gt[ok])) and s["ate"] > 0
+    with pytest.raises(BenchmarkError, match="stand still"):
+        standing_still(seq.replace(gt_valid=np.zeros_like(valid)))
+
+    results = _fake_results(tmp_path)
+    # mean ATE / RTE: X-IONet 1.5 / 0.5, TLIO 3.0 / 1.0; standing still 2.5 / 1.0 on tyrex, 10 / 1.0 on sim-go2
+    still = [{"method": STANDING_STILL, "dataset": ds, "sequence": f"s{k}", "ate": a, "rte": 1.0, "drift_pct": 1.0,
+              "group": REFERENCE_GROUP, "diverged": False}
+             for ds, a in (("tyrex", 2.5), ("sim-go2", 10.0)) for k in range(2)]
+    md = render_markdown({**results, "rows": results["rows"] + still})
+    assert "### Reference: standing still" in md
+    assert "Not better than standing still: TLIO on sim-go2 (RTE), TLIO on tyrex (ATE), TLIO on tyrex (RTE)." in md
+    assert STANDING_STILL not in md.split("## Main table")[1].split("### Reference")[0]  # not a ranked method
+    assert "### Reference" not in render_markdown(results)

@@ -94,8 +94,13 @@ def test_folds_train_on_the_other_recordings_and_score_the_left_out_one(loo_run)
     assert {(p["arm"], p["other"], p["scored"], p["metric"]) for p in loo["paired"]} == {
         (a, o, s, m) for a in ("sim + real", "sim, then real") for o in ("real only", "sim only")
         for s in ("ekf", "network") for m in ("ate", "rte")}
+    # the floor of every fold: standing still at the left-out recording's start
+    still = loo["standing_still"]
+    assert still["n"] == 2 and set(still["per_fold_ate"]) == {f["left_out"] for f in folds}
+    assert all(v > 0 for v in still["per_fold_ate"].values())
     md = (out / "results.md").read_text()
     assert "## Sim-to-real, leave one recording out" in md and "| left-out recording |" in md
+    assert "| standing still (reference) | 2 |" in md and "beats standing still: sim only" in md
     assert all(f"| {f['left_out']} |" in md for f in folds)
     assert json.loads((out / "results.json").read_text())["sim_to_real_loo"]["tyrex"]["folds"] == folds
 

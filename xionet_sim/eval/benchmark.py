@@ -42,8 +42,18 @@ from .pipeline import (
     run_ekf_many,
     run_network_only,
     run_oracle,
+    standing_still,
 )
-from .report import LADDER, NETWORK_ONLY_GROUP, RUNG_A, RUNG_A0, RUNG_A1, network_only_title
+from .report import (
+    LADDER,
+    NETWORK_ONLY_GROUP,
+    REFERENCE_GROUP,
+    RUNG_A,
+    RUNG_A0,
+    RUNG_A1,
+    STANDING_STILL,
+    network_only_title,
+)
 from .suite import ModelSpec, Suite
 
 QUADRUPED_ROBOTS = ("go2", "anymal")
@@ -926,6 +936,9 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
     methods: list[tuple[str, list, object, str]] = []  # (title, key parts, runner, group)
     xio_key = [classifier.key if classifier else None] + [experts[p].key for p in platforms]
     methods.append(("X-IONet", xio_key, routed_runner(experts), "main"))
+    def standing_still_runner(seq):
+        return standing_still(seq), {}
+    methods.append((STANDING_STILL, [], standing_still_runner, REFERENCE_GROUP))
     if exp.oracle_ladder:
         methods.append((RUNG_A0, [], error_free_oracle_runner, "ladder"))
         methods.append((RUNG_A1, [], bias_free_oracle_runner, "ladder"))
@@ -970,7 +983,11 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
 
         sim_only_runner = single_runner(experts["pedestrian"], "pedestrian")
         sim_only_network = network_gt_attitude_runner({"pedestrian": experts["pedestrian"]}, routed=False)
+        scored = {(ref.key, name) for ref, name in tests}
         for f in folds:
+            if (f.test_ref.key, f.left_out) not in scored:  # the reference of every fold, capped tests or not
+                tasks.append(EvalTask(STANDING_STILL, [], f.test_ref, f.left_out, standing_still_runner,
+                                      REFERENCE_GROUP))
             for arm in ARMS:
                 tm = experts["pedestrian"] if arm == "sim only" else trained[fold_label(f, arm)]
                 ekf_run = sim_only_runner if arm == "sim only" else single_runner(tm, "pedestrian")

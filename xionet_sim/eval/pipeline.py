@@ -298,6 +298,20 @@ def integrate_displacements(seq: ImuSequence, starts: np.ndarray, disp: np.ndarr
     return TrajectoryResult(seq.name, t, p_est, seq.target_p[start:end], seq.valid[start:end], dict(extra or {}))
 
 
+def standing_still(seq: ImuSequence) -> TrajectoryResult:
+    """The estimate of a method that never moves: the odometry target's start position on every
+    sample from the first with ground truth. The floor any odometry must beat: on a walk bounded
+    by a room (Tyrex's 4.5 m motion-capture area) its ATE and RTE are small, and a method above
+    them tracks worse than not moving at all."""
+    valid = np.flatnonzero(seq.valid)
+    if not len(valid):
+        raise BenchmarkError(f"{seq.name}: no sample with ground truth to stand still at")
+    start = int(valid[0])
+    p = seq.target_p
+    return TrajectoryResult(seq.name, seq.t[start:], np.repeat(p[start : start + 1], len(seq.t) - start, axis=0),
+                            p[start:], seq.valid[start:], {"reference": "standing still"})
+
+
 @torch.no_grad()
 def predict_displacements(X: np.ndarray, model: torch.nn.Module, device: str = "cpu", batch: int = 256) -> np.ndarray:
     """Network displacements for windows ``X`` from a model or a :class:`Router`."""

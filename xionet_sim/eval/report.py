@@ -52,6 +52,11 @@ LADDER_CAUSE = {
 """What the step up to a rung adds, from the rung below it (the first is judged against zero)."""
 
 
+REFERENCE_GROUP = "reference"
+STANDING_STILL = "standing still"
+"""The reference rows: ``eval.pipeline.standing_still`` on every test sequence, the floor a
+method must beat (Tyrex's walks stay in a 4.5 m room, so not moving scores a small ATE)."""
+
 NETWORK_ONLY_GROUP = "network_only"
 """Rows of the baselines' rung (d): each model's displacements integrated with the device
 attitude, no EKF (X-IONet's are the ``"w/o EKF"`` rows)."""
@@ -486,6 +491,35 @@ def chosen_epoch_row(history: list[dict], chosen_epoch: int | None) -> dict | No
                key=lambda h: h[monitor], default=None)
 
 
+def worse_than_standing_still(agg: dict, reference: dict) -> list[tuple[str, str, str]]:
+    """``(method, dataset, metric)`` of every mean ATE or RTE of ``agg`` at or above the
+    standing-still reference's on the same dataset."""
+    out = []
+    for m, per in agg.items():
+        for d, c in per.items():
+            ref = reference.get(d)
+            for k in METRICS:
+                if ref is not None and _finite(c.get(k)) and _finite(ref.get(k)) and c[k] >= ref[k]:
+                    out.append((m, d, k))
+    return out
+
+
+def standing_still_lines(rows: list[dict], main: dict, datasets: list[str]) -> list[str]:
+    """The report's reference: standing still's ATE/RTE per dataset and the main-table cells
+    that do not beat it (empty without reference rows)."""
+    ref = aggregate(rows, REFERENCE_GROUP).get(STANDING_STILL, {})
+    if not ref:
+        return []
+    lines = ["### Reference: standing still", "",
+             ("An estimate that never leaves its start point (`eval.pipeline.standing_still`). On a walk that stays "
+              "in a room it scores a small ATE and RTE: a method must beat it to be tracking at all."), ""]
+    lines += metric_table({STANDING_STILL: ref}, [STANDING_STILL], [d for d in datasets if d in ref])
+    worse = worse_than_standing_still(main, ref)
+    lines += ["", ("Not better than standing still: " + ", ".join(f"{m} on {d} ({k.upper()})" for m, d, k in worse) + "."
+                   if worse else "Every main-table cell beats standing still."), ""]
+    return lines
+
+
 def render_markdown(results: dict) -> str:
     rows = results["rows"]
     suite = results["suite"]
@@ -527,6 +561,7 @@ def render_markdown(results: dict) -> str:
             paired, _ = paired_table(main, "X-IONet", datasets)
             if paired:
                 lines += ["### Paired per-sequence comparisons (wins: X-IONet lower)", ""] + paired + [""]
+        lines += standing_still_lines(rows, main, datasets)
         counts = {d: max(c["n"] for m in main.values() for dd, c in m.items() if dd == d) for d in datasets}
         lines += ["Sequences per dataset: " + ", ".join(f"{d} {n}" for d, n in counts.items()), ""]
         diverged = [(m, d, c["diverged"]) for m, per in main.items() for d, c in per.items() if c["diverged"]]

@@ -16,9 +16,13 @@ against ``real only`` asks whether the simulated data are worth the share of the
 take. ``sim, then real`` asks how a user with a few real recordings would use the simulator:
 pre-train once on simulation (those steps are shared by every fold, as a released
 simulation-trained model would be), then fine-tune; against ``real only`` it has the
-pre-training's steps on top of the same real steps. A fold's real recordings are split into training recordings and one validation recording
-(the next one in name order after the left-out one), which picks the checkpoint of the two
-fold models; the left-out recording is never seen in training or selection.
+pre-training's steps on top of the same real steps.
+
+A fold's real recordings are split into training recordings and one validation recording (the
+next one in name order after the left-out one), which picks the checkpoint of ``real only`` and
+``sim, then real``; ``sim + real`` validates on it together with the simulated set's
+validation sequences (its trainer concatenates the validation splits of all its stores). The
+left-out recording is never seen in training or selection.
 """
 
 from __future__ import annotations
@@ -118,6 +122,9 @@ def summary(rows: list[dict]) -> dict | None:
     out = {}
     ekf, net = report.aggregate(rows, GROUP), report.aggregate(rows, GROUP_NETWORK)
     sets = list(dict.fromkeys(r["dataset"] for r in rows if r.get("group") == GROUP))
+    folds_of = {ds: {r["sequence"] for r in rows if r.get("group") == GROUP and r["dataset"] == ds} for ds in sets}
+    still = report.aggregate([r for r in rows if r.get("group") == report.REFERENCE_GROUP
+                              and r["sequence"] in folds_of.get(r["dataset"], ())], report.REFERENCE_GROUP)
     for ds in sets:
         arms = {}
         for arm in ARMS:
@@ -139,12 +146,19 @@ def summary(rows: list[dict]) -> dict | None:
                     for m in report.METRICS:
                         cmp = stats.paired_comparison(ref["per_sequence"][m], c["per_sequence"][m])
                         paired.append({"arm": arm, "scored": where, "other": other, "metric": m, **cmp})
-        out[ds] = {"arms": arms, "paired": paired}
+        ref = still.get(report.STANDING_STILL, {}).get(ds)
+        standing = None if ref is None else {**{k: ref[k] for k in ("n", "ate", "ate_ci", "rte", "rte_ci", "drift_pct")},
+                                             "per_fold_ate": ref["per_sequence"]["ate"]}
+        out[ds] = {"arms": arms, "paired": paired, "standing_still": standing}
     return out
+
+
+STILL_ROW = "standing still (reference)"
 
 
 def report_lines(rows: list[dict]) -> list[str]:
     """The report's sim-to-real section (empty without fold rows)."""
+    from . import report
     from .report import _fmt
 
     s = summary(rows)
@@ -170,12 +184,26 @@ def report_lines(rows: list[dict]) -> list[str]:
                 return v if c.get(f"{m}_ci") is None or v == "—" else f"{v} [{c[f'{m}_ci'][0]:.2f}, {c[f'{m}_ci'][1]:.2f}]"
             lines.append(f"| {arm} | {e['n']} | {ci(e, 'ate')} | {ci(e, 'rte')} | {_fmt(e['drift_pct'])} | "
                          f"{e['diverged']} | {ci(n, 'ate') if n else '—'} |")
-        lines += ["", "| left-out recording | " + " | ".join(f"{a} ATE" for a in ARMS) + " |",
-                  "|---|" + "---:|" * len(ARMS)]
+        still = per.get("standing_still")
+        if still is not None:
+            lines.append(f"| {STILL_ROW} | {still['n']} | {ci(still, 'ate')} | {ci(still, 'rte')} | "
+                         f"{_fmt(still['drift_pct'])} | 0 | — |")
+        cols = list(ARMS) + ([STILL_ROW] if still is not None else [])
+
+        per_fold = {a: (per["arms"][a].get("ekf") or {}).get("per_fold_ate", {}) for a in ARMS}
+        if still is not None:
+            per_fold[STILL_ROW] = still["per_fold_ate"]
+        lines += ["", "| left-out recording | " + " | ".join(f"{a} ATE" for a in cols) + " |",
+                  "|---|" + "---:|" * len(cols)]
         folds = sorted({k for arm in ARMS for k in (per["arms"][arm].get("ekf") or {}).get("per_fold_ate", {})})
         for k in folds:
-            lines.append(f"| {k} | " + " | ".join(_fmt((per["arms"][a].get("ekf") or {}).get("per_fold_ate", {}).get(k))
-                                                  for a in ARMS) + " |")
+            lines.append(f"| {k} | " + " | ".join(_fmt(per_fold[a].get(k)) for a in cols) + " |")
+        if still is not None:
+            beaten = {a: sum(1 for k, v in per_fold[a].items() if report._finite(v)
+                             and report._finite(still["per_fold_ate"].get(k)) and v < still["per_fold_ate"][k])
+                      for a in ARMS}
+            lines += ["", ("Folds in which an arm's ATE through the filter beats standing still: "
+                           + ", ".join(f"{a} {beaten[a]} of {len(folds)}" for a in ARMS) + ".")]
         lines += ["", ("| arm | vs | scored | metric | pairs | wins / losses / ties | mean difference (m) | "
                   "Wilcoxon p |"), "|---|---|---|---|---:|---:|---:|---:|"]
         for r in per["paired"]:
