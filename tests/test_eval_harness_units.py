@@ -365,3 +365,29 @@ def test_standing_still_is_the_start_point_and_the_report_flags_cells_above_it(t
     assert "Not better than standing still: TLIO on sim-go2 (RTE), TLIO on tyrex (ATE), TLIO on tyrex (RTE)." in md
     assert STANDING_STILL not in md.split("## Main table")[1].split("### Reference")[0]  # not a ranked method
     assert "### Reference" not in render_markdown(results)
+
+
+def test_window_errors_score_each_window_against_the_true_displacement(synthetic_sequence):
+    """The per-window score of network-only displacements: zero for the true displacements, the
+    mean true displacement (standing still's error) for zeros, and windows without ground truth
+    at an end left out."""
+    from xionet_sim.data import windows
+    from xionet_sim.eval.benchmark import true_attitude
+    from xionet_sim.eval.pipeline import network_only_windows, window_errors
+
+    seq = synthetic_sequence
+    starts, _, R_yaw, _ = network_only_windows(seq, attitude=true_attitude)
+    W = windows.WINDOW
+    true = np.stack([windows.displacement_in_frame(seq.target_p[i], seq.target_p[i + W], R_yaw[k])
+                     for k, i in enumerate(starts)])
+    perfect = window_errors(seq, starts, true, R_yaw)
+    assert perfect["window_error_m"] == pytest.approx(0.0, abs=1e-12) and perfect["windows_scored"] == len(starts)
+    still = window_errors(seq, starts, np.zeros_like(true), R_yaw)
+    assert still["window_error_m"] == pytest.approx(np.linalg.norm(true, axis=1).mean())
+    assert still["window_error_m"] > 0
+    assert still["window_motion_m"] == pytest.approx(still["window_error_m"])
+    valid = seq.valid.copy()
+    valid[starts[-1] + W] = False  # the last window's end has no ground truth (windows abut: an
+    # inner end is the next window's start too)
+    fewer = window_errors(seq.replace(gt_valid=valid), starts, true, R_yaw)
+    assert fewer["windows_scored"] == len(starts) - 1

@@ -98,6 +98,9 @@ def test_folds_train_on_the_other_recordings_and_score_the_left_out_one(loo_run)
     still = loo["standing_still"]
     assert still["n"] == 2 and set(still["per_fold_ate"]) == {f["left_out"] for f in folds}
     assert all(v > 0 for v in still["per_fold_ate"].values())
+    # the per-window error, which the room does not bound: every arm's and standing still's
+    assert still["window_error_m"] > 0.1
+    assert all(0 < loo["arms"][a]["network"]["window_error_m"] < 10 for a in ARMS)
     md = (out / "results.md").read_text()
     assert "## Sim-to-real, leave one recording out" in md and "| left-out recording |" in md
     assert "| standing still (reference) | 2 |" in md and "beats standing still: sim only" in md

@@ -43,6 +43,7 @@ from .pipeline import (
     run_network_only,
     run_oracle,
     standing_still,
+    window_errors,
 )
 from .report import (
     LADDER,
@@ -915,9 +916,9 @@ def _run_suite(suite: Suite, out: str | Path, log, progress: bool, write: bool =
             model = next(iter(ex.values())).model if classifier is None or not routed else Router(
                 classifier.model, {p: m.model for p, m in ex.items()}, platforms, stream=True)
             starts, X, R_yaw, _ = network_only_windows(seq, attitude=true_attitude)
-            traj = integrate_displacements(seq, starts, predict_displacements(X, model), R_yaw,
-                                           {"attitude": "ground_truth"})
-            return traj, {"attitude": "ground_truth"}
+            disp = predict_displacements(X, model)
+            traj = integrate_displacements(seq, starts, disp, R_yaw, {"attitude": "ground_truth"})
+            return traj, {"attitude": "ground_truth", **window_errors(seq, starts, disp, R_yaw)}
         return run
 
     def network_only_runner(ex: dict[str, TrainedModel], routed: bool = True):

@@ -312,6 +312,22 @@ def standing_still(seq: ImuSequence) -> TrajectoryResult:
                             p[start:], seq.valid[start:], {"reference": "standing still"})
 
 
+def window_errors(seq: ImuSequence, starts: np.ndarray, disp: np.ndarray, R_yaw: np.ndarray) -> dict:
+    """Per-window scores of network-only displacements (network frame) against the target's true
+    displacement over the same windows, on windows whose two ends have ground truth: the mean
+    error (m) and the mean true displacement (m), which is what standing still would err by.
+    Unlike ATE neither is bounded by the size of the room a walk stays in."""
+    W = windows.WINDOW
+    starts = np.asarray(starts[: len(disp)], dtype=int)
+    ok = seq.valid[starts] & seq.valid[starts + W] & np.isfinite(disp).all(axis=1)
+    p = seq.target_p
+    true = np.einsum("kba,kb->ka", R_yaw[: len(disp)], p[starts + W] - p[starts])  # R_yaw^T (p_end - p_start)
+    if not ok.any():
+        return {"window_error_m": float("nan"), "window_motion_m": float("nan"), "windows_scored": 0}
+    return {"window_error_m": float(np.linalg.norm(disp[ok] - true[ok], axis=1).mean()),
+            "window_motion_m": float(np.linalg.norm(true[ok], axis=1).mean()), "windows_scored": int(ok.sum())}
+
+
 @torch.no_grad()
 def predict_displacements(X: np.ndarray, model: torch.nn.Module, device: str = "cpu", batch: int = 256) -> np.ndarray:
     """Network displacements for windows ``X`` from a model or a :class:`Router`."""

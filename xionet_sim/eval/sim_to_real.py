@@ -146,11 +146,30 @@ def summary(rows: list[dict]) -> dict | None:
                     for m in report.METRICS:
                         cmp = stats.paired_comparison(ref["per_sequence"][m], c["per_sequence"][m])
                         paired.append({"arm": arm, "scored": where, "other": other, "metric": m, **cmp})
+        for arm in ARMS:
+            if "network" in arms[arm]:
+                arms[arm]["network"]["window_error_m"] = _window_mean(rows, arm, ds, "window_error_m")
         ref = still.get(report.STANDING_STILL, {}).get(ds)
         standing = None if ref is None else {**{k: ref[k] for k in ("n", "ate", "ate_ci", "rte", "rte_ci", "drift_pct")},
                                              "per_fold_ate": ref["per_sequence"]["ate"]}
+        if standing is not None:  # standing still errs by the whole true displacement of a window
+            standing["window_error_m"] = _window_mean(rows, None, ds, "window_motion_m")
         out[ds] = {"arms": arms, "paired": paired, "standing_still": standing}
     return out
+
+
+def _window_mean(rows: list[dict], arm: str | None, ds: str, key: str) -> float | None:
+    """Mean over folds (each fold's mean over training seeds) of a per-window score of the
+    network-only rows of ``arm`` (None: every arm's, for what does not depend on the model)."""
+    import numpy as np
+
+    per: dict[str, list[float]] = {}
+    for r in rows:
+        v = r.get(key)
+        if (r.get("group") == GROUP_NETWORK and r["dataset"] == ds and (arm is None or r["method"] == arm)
+                and v is not None and np.isfinite(v)):
+            per.setdefault(r["sequence"], []).append(float(v))
+    return float(np.mean([np.mean(v) for v in per.values()])) if per else None
 
 
 STILL_ROW = "standing still (reference)"
@@ -170,10 +189,13 @@ def report_lines(rows: list[dict]) -> list[str]:
               "and by the simulation-only expert fine-tuned on the other real recordings (sim, then real: the "
               "real-only steps on top of the shared pre-training); same expert, same steps per training, same "
               "filter. Mean over folds [95 % bootstrap interval]; drift is the final error as % of the distance "
-              "walked."), ""]
+              "walked. The last column is the mean error of the network's 1 s displacements on the left-out "
+              "recording with its true attitude: unlike ATE and RTE the room a walk stays in does not bound it, "
+              "and standing still errs by the whole displacement of each window."), ""]
     for ds, per in s.items():
         lines += [f"### {ds}", "", ("| training data | folds | ATE (m) | RTE (m) | drift (%) | diverged | "
-                  "ATE network-only, true attitude (m) |"), "|---|---:|---:|---:|---:|---:|---:|"]
+                  "ATE network-only, true attitude (m) | 1 s window error, true attitude (m) |"),
+                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
         for arm in ARMS:
             e, n = per["arms"][arm].get("ekf"), per["arms"][arm].get("network")
             if e is None:
@@ -183,11 +205,12 @@ def report_lines(rows: list[dict]) -> list[str]:
                 v = _fmt(c[m])
                 return v if c.get(f"{m}_ci") is None or v == "—" else f"{v} [{c[f'{m}_ci'][0]:.2f}, {c[f'{m}_ci'][1]:.2f}]"
             lines.append(f"| {arm} | {e['n']} | {ci(e, 'ate')} | {ci(e, 'rte')} | {_fmt(e['drift_pct'])} | "
-                         f"{e['diverged']} | {ci(n, 'ate') if n else '—'} |")
+                         f"{e['diverged']} | {ci(n, 'ate') if n else '—'} | "
+                         f"{_fmt(n.get('window_error_m')) if n else '—'} |")
         still = per.get("standing_still")
         if still is not None:
             lines.append(f"| {STILL_ROW} | {still['n']} | {ci(still, 'ate')} | {ci(still, 'rte')} | "
-                         f"{_fmt(still['drift_pct'])} | 0 | — |")
+                         f"{_fmt(still['drift_pct'])} | 0 | — | {_fmt(still.get('window_error_m'))} |")
         cols = list(ARMS) + ([STILL_ROW] if still is not None else [])
 
         per_fold = {a: (per["arms"][a].get("ekf") or {}).get("per_fold_ate", {}) for a in ARMS}
