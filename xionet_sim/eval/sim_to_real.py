@@ -161,15 +161,11 @@ def summary(rows: list[dict]) -> dict | None:
 def _window_mean(rows: list[dict], arm: str | None, ds: str, key: str) -> float | None:
     """Mean over folds (each fold's mean over training seeds) of a per-window score of the
     network-only rows of ``arm`` (None: every arm's, for what does not depend on the model)."""
-    import numpy as np
+    from . import report
 
-    per: dict[str, list[float]] = {}
-    for r in rows:
-        v = r.get(key)
-        if (r.get("group") == GROUP_NETWORK and r["dataset"] == ds and (arm is None or r["method"] == arm)
-                and v is not None and np.isfinite(v)):
-            per.setdefault(r["sequence"], []).append(float(v))
-    return float(np.mean([np.mean(v) for v in per.values()])) if per else None
+    per_fold = report._per_sequence([r for r in rows if r.get("group") == GROUP_NETWORK and r["dataset"] == ds
+                                     and (arm is None or r["method"] == arm)], key)
+    return report._mean(per_fold.values()) if per_fold else None
 
 
 STILL_ROW = "standing still (reference)"
@@ -218,7 +214,7 @@ def report_lines(rows: list[dict]) -> list[str]:
             per_fold[STILL_ROW] = still["per_fold_ate"]
         lines += ["", "| left-out recording | " + " | ".join(f"{a} ATE" for a in cols) + " |",
                   "|---|" + "---:|" * len(cols)]
-        folds = sorted({k for arm in ARMS for k in (per["arms"][arm].get("ekf") or {}).get("per_fold_ate", {})})
+        folds = sorted({k for a in ARMS for k in per_fold[a]})
         for k in folds:
             lines.append(f"| {k} | " + " | ".join(_fmt(per_fold[a].get(k)) for a in cols) + " |")
         if still is not None:

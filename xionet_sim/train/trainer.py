@@ -41,7 +41,7 @@ from ..config import to_dict
 from ..data.store import atomic_path, write_json_atomic
 from ..errors import ConfigError, ModelError, TrainingError
 from ..models import losses, registry
-from .checkpoint import load_weights, read_checkpoint, save_checkpoint, unwrap
+from .checkpoint import _one_line, load_weights, read_checkpoint, save_checkpoint, unwrap
 from .config import TrainConfig
 
 INIT_STREAM = 3
@@ -469,7 +469,7 @@ def init_from_checkpoint(model: nn.Module, config: TrainConfig, overrides: dict[
         load_weights(model, ck)
     except RuntimeError as exc:
         raise ConfigError(f"train config: field 'init_from' is {str(path)!r}, whose 'state_dict' does not fit "
-                          f"{config.model}/{config.preset} ({' '.join(str(exc).split())[:200]})") from None
+                          f"{config.model}/{config.preset} ({_one_line(exc)})") from None
     return {"path": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "epoch": str(ck.get("epoch"))}
 
