@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from xionet_sim.sim.imu import imu_table_markdown
+from xionet_sim.sim.phones import UNIT_GRADE_LIMITS, UNIT_GRADE_SIGMA, fleet_table_markdown
 
 HEADER = """# IMU presets
 
@@ -55,18 +56,39 @@ finer than its noise).
 - `phone_2g` (alias `nexus5`): the same sensor noise at 200 Hz with the accelerometer clipped at
   +-2 g per axis, as the Nexus 5 recordings of the Tyrex set do (a quarter of the samples when
   running with the phone in hand).
+- `phone_2g_100hz` (alias `iphone4s`): the `phone` figures with the accelerometer clipped at
+  +-2 g per axis: early iPhones run their STMicroelectronics LIS331-class accelerometer in its
+  +-2 g mode (programming references for those models give about +-2.3 g as the largest
+  reading); the iPhone 4S of the full Tyrex set is treated as one of them. 100 Hz and iOS
+  timestamp jitter as the iPhone 5.
+- `phone_8g_200hz` (alias `android`): a recent Android phone (Bosch BMI160 / ST LSM6DS3-class
+  IMU): gyro noise 0.007 deg/s/sqrt(Hz), accelerometer 120 micro-g/sqrt(Hz) (between those two
+  datasheets' 180 and 90), +-8 g, logged at 200 Hz as RoNIN's phones were, 0.05 ms jitter; the
+  bias figures are the `phone` ones.
 - `ideal`: no errors at all, 200 Hz; only the anti-alias filter and decimation act.
 
 Bias correlation times and rate random walks are not datasheet items: they are chosen so that
 the Allan curve shows the stated floor over at least a decade of averaging time (the random
 walk raises the minimum by about 5 %) and `tests/test_sim_imu.py` recovers noise density and
 bias instability of every preset within 20 %.
+
+## Phone fleets: one phone per simulated person
+
+`--imu phones` (the pedestrian simulator's default in `xionet-sim generate`) does not give every
+simulated person the same phone: each person draws a model from the table below with its
+share, then a unit of it, whose noise densities, bias instabilities and bias random walks are
+the preset's times a log-normal noise grade (median 1, sigma {sigma}, clipped to
+[{lo}, {hi}]). A sequence records its model (`meta["phone_model"]`), its preset
+(`meta["imu"]`, which the EKF's priors follow) and its grade (`meta["imu_unit_grade"]`, which
+the filter is not told). Defined in `xionet_sim/sim/phones.py` (`FLEETS`).
+
 """
 
 
 def main() -> None:
     out = Path(__file__).resolve().parent / "imu_presets.md"
-    out.write_text(HEADER + imu_table_markdown() + FOOTER)
+    footer = FOOTER.format(sigma=UNIT_GRADE_SIGMA, lo=UNIT_GRADE_LIMITS[0], hi=UNIT_GRADE_LIMITS[1])
+    out.write_text(HEADER + imu_table_markdown() + footer + fleet_table_markdown())
     print(f"wrote {out}")
 
 

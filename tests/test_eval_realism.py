@@ -65,7 +65,7 @@ def test_realism_command_on_real_data(tyrex_root, tmp_path, capsys):
         assert r["real"]["step_peak_hz"] > 0.5 and r["sim"]["step_peak_hz"] > 0.5
         assert set(r["checks"]) == {"step_peak_in_real_range", "accel_p5_within_25pct", "accel_p95_within_25pct",
                                     "gyro_p5_within_25pct", "gyro_p95_within_25pct"}
-    assert modes["texting"]["sim_imu"] == "nexus5" and modes["swinging"]["sim_imu"] == "phone"  # matched to the real phone
+    assert modes["texting"]["sim_imu"] == "phone_2g" and modes["swinging"]["sim_imu"] == "phone"  # matched to the real phone
     assert (tmp_path / "realism.png").stat().st_size > 10_000
     assert "front_pocket" in (tmp_path / "realism.txt").read_text()
     assert "peak Hz" in capsys.readouterr().out
@@ -115,8 +115,8 @@ def test_realism_compares_per_phone_model_and_strict_fails(monkeypatch, tmp_path
     report = json.loads(js.read_text())
     assert set(report["modes"]) == {"texting"}  # --modes
     assert set(report["by_phone"]) == {"texting/Nexus5", "texting/iPhone5"}
-    assert report["by_phone"]["texting/Nexus5"]["sim_imu"] == "nexus5" and report["by_phone"]["texting/iPhone5"]["sim_imu"] == "phone"
-    assert report["modes"]["texting"]["phones"] == ["Nexus5", "iPhone5"] and report["modes"]["texting"]["sim_imu"] == ["nexus5", "phone"]
+    assert report["by_phone"]["texting/Nexus5"]["sim_imu"] == "phone_2g" and report["by_phone"]["texting/iPhone5"]["sim_imu"] == "phone"
+    assert report["modes"]["texting"]["phones"] == ["Nexus5", "iPhone5"] and report["modes"]["texting"]["sim_imu"] == ["phone", "phone_2g"]
     assert set(report["limits"]) >= set(report["modes"]["texting"]["checks"])
     assert not report["all_passed"] and rc == 1  # a synthetic "real" set no person matches
     text = capsys.readouterr().out

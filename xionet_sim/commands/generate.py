@@ -43,7 +43,7 @@ def register(subparsers) -> None:
     p.add_argument("--platform", help=f"simulator: {', '.join(sorted(SIMULATORS))} (default {d['platform']})")
     p.add_argument("--sequences", type=int, help=f"number of sequences (default {d['sequences']})")
     p.add_argument("--duration", type=float, help=f"seconds per sequence (default {d['duration']:g})")
-    p.add_argument("--imu", help="IMU preset (ideal, tactical, mems, phone, phone_2g, aliases) or a .toml file; default per platform")
+    p.add_argument("--imu", help="IMU preset (ideal, tactical, mems, phone, phone_2g, phone_2g_100hz, phone_8g_200hz, aliases), a phone fleet (phones: one phone model drawn per sequence) or a .toml file; default per platform (pedestrian: phones)")
     p.add_argument("--seed", type=int, help=f"dataset seed (default {d['seed']})")
     p.add_argument("--out", help="store directory")
     p.add_argument("--workers", type=int, help=f"parallel simulator processes (default {d['workers']})")

@@ -3,7 +3,8 @@ legged robot's trunk IMU (``--platform quadruped``).
 
 Reads the real recordings with the project's Tyrex reader, simulates the same carrying modes
 (the Tyrex-like "room" scenario: loops with frequent turns in a small area) with the IMU preset
-of the real phone (``nexus5`` -> ``phone_2g``, ``iphone5`` -> ``phone``; ``--imu`` overrides), and
+of the real phone (``nexus5`` -> ``phone_2g``, ``iphone5`` -> ``phone``, ``iphone4s`` ->
+``phone_2g_100hz``; ``--imu`` overrides), and
 prints the table of :mod:`xionet_sim.eval.realism`; writes ``realism.json``, ``realism.png``
 and ``realism.txt`` into ``--out`` (``--json PATH``: the report there as well). Modes are compared
 with all phones pooled and, where a mode was recorded with several phone models, per phone model
@@ -62,12 +63,12 @@ def register(subparsers) -> None:
 
 
 def _preset_for(seq, override: str) -> str:
-    from ..sim.imu import PRESETS
+    from ..sim.imu import ALIASES, PRESETS
 
     if override != "auto":
         return override
     phone = str(seq.meta.get("phone") or "").lower()
-    return phone if phone in PRESETS else "phone"
+    return ALIASES.get(phone, phone) if phone in PRESETS else "phone"
 
 
 def _group_key(seq) -> tuple[str, str]:

@@ -114,14 +114,17 @@ def initial_state(seq: ImuSequence, index: int = 0) -> InitialState:
 
 def imu_preset_of(seq: ImuSequence) -> str:
     """The IMU preset whose error figures describe ``seq``'s sensor: the simulator's own preset
-    (``meta["imu"]``), else the real device's entry in ``filter.priors.DEVICE_PRESETS``
+    (the pedestrian's ``meta["imu"]``, a phone drawn from a fleet included; the quadruped's
+    ``meta["imu_preset"]``), else the real device's entry in ``filter.priors.DEVICE_PRESETS``
     (Tyrex's ``meta["phone"]``, a robot name), else the generic consumer MEMS."""
     from ..filter.priors import DEVICE_PRESETS
     from ..sim.imu import PRESETS
 
     m = seq.meta
-    if str(m.get("imu", "")).lower() in PRESETS and m.get("simulator"):
-        return str(m["imu"]).lower()
+    simulated = bool(m.get("simulator")) or seq.source.get("kind") == "simulation" or "simulator" in seq.source
+    for key in ("imu", "imu_preset"):
+        if simulated and str(m.get(key, "")).lower() in PRESETS:
+            return str(m[key]).lower()
     for key in ("phone", "robot", "device"):
         name = str(m.get(key) or "").lower().replace(" ", "")
         for device, preset in DEVICE_PRESETS.items():

@@ -53,7 +53,7 @@ in seconds."""
 DEVICE_PRESETS = {
     "nexus5": "phone_2g",  # Tyrex Nexus 5: ~200 Hz, clips at +-2 g
     "iphone5": "phone",  # Tyrex iPhone 5: ~100 Hz, +-8 g
-    "iphone4s": "phone",
+    "iphone4s": "phone_2g_100hz",  # Tyrex iPhone 4S: ~100 Hz, +-2 g
     "iphone": "phone",
     "go2": "mems",  # Unitree Go2 body IMU: consumer 6-axis MEMS (BMI088 class)
     "anymal": "mems",  # ANYmal's own body IMU: industrial MEMS

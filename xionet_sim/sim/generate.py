@@ -38,7 +38,6 @@ Rules that make a dataset reproducible:
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import importlib
 import json
@@ -58,7 +57,8 @@ from .. import __version__, lifecycle
 from ..data.sequence import CANONICAL_RATE_HZ, ImuSequence, validate
 from ..data.store import SPLITS, DatasetStore, write_json_atomic
 from ..errors import ConfigError, DataFormatError, SimulationError, StoreError
-from .imu import ERROR_FREE_PREFIX, get_preset
+from .imu import ERROR_FREE_PREFIX
+from .phones import describe as describe_imu
 
 SIMULATORS: dict[str, str] = {
     "go2": "xionet_sim.sim.quadruped:simulate_sequence",
@@ -67,9 +67,10 @@ SIMULATORS: dict[str, str] = {
 }
 """Platform name -> ``"module:function"`` of its simulator (add more with :func:`register_simulator`)."""
 
-DEFAULT_IMU = {"go2": "mems", "anymal": "tactical", "pedestrian": "phone"}
+DEFAULT_IMU = {"go2": "mems", "anymal": "tactical", "pedestrian": "phones"}
 """IMU preset used when a config leaves ``imu`` empty: a robot-grade MEMS on the Go2, the
-GrandTour CPT7 (HG4930-class) on ANYmal, a phone on a pedestrian; ``mems`` for other platforms."""
+GrandTour CPT7 (HG4930-class) on ANYmal, a phone drawn per person from the ``phones`` fleet
+(``sim/phones.py``) on a pedestrian; ``mems`` for other platforms."""
 
 GOLDEN_FRACTION = (math.sqrt(5.0) - 1.0) / 2.0
 """Step of the low-discrepancy sequence that assigns splits by index."""
@@ -120,7 +121,8 @@ class GenerateConfig:
         platform: a key of :data:`SIMULATORS` ("go2", "anymal", "pedestrian", or a registered one).
         sequences: number of sequences (indices 0 .. sequences-1).
         duration: seconds per sequence.
-        imu: IMU preset name or .toml path; None picks :data:`DEFAULT_IMU` for the platform.
+        imu: IMU preset name, .toml path or phone fleet (``phones``: one phone drawn per
+            sequence, ``sim/phones.py``); None picks :data:`DEFAULT_IMU` for the platform.
         seed: dataset seed; each sequence's seed derives from (seed, index, attempt).
         out: store directory.
         workers: parallel simulator processes (1 runs in this process).
@@ -213,8 +215,7 @@ def sequence_name(prefix: str, index: int) -> str:
 
 def generation_params(config: GenerateConfig) -> dict[str, Any]:
     """The recorded parameters that define the bytes of the dataset (JSON-safe)."""
-    spec = dataclasses.asdict(get_preset(config.imu_name))
-    spec = {k: (str(v) if isinstance(v, float) and not math.isfinite(v) else v) for k, v in spec.items()}
+    spec = describe_imu(config.imu_name)
     return {
         "platform": config.platform,
         "duration": float(config.duration),

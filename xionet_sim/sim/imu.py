@@ -280,7 +280,22 @@ PRESETS["phone_2g"] = dataclasses.replace(
     accel_resolution=_bits(2 * G_UNIT, 16),
     timestamp_jitter=20e-6,
 )
-ALIASES = {"hg4930": "tactical", "cpt7": "tactical", "bmi088": "mems", "iphone": "phone", "nexus5": "phone_2g"}
+PRESETS["phone_2g_100hz"] = dataclasses.replace(
+    PRESETS["phone"],
+    name="phone_2g_100hz",
+    accel_range=2 * G_UNIT,  # early iPhones run their LIS331-class accelerometer in its +-2 g mode
+    accel_resolution=_bits(2 * G_UNIT, 16),
+)
+PRESETS["phone_8g_200hz"] = dataclasses.replace(
+    PRESETS["phone"],
+    name="phone_8g_200hz",
+    rate_hz=200.0,  # Android phones logged at 200 Hz (RoNIN's collection)
+    gyro_noise_density=0.007 * DEG,  # BMI160 / LSM6DS3 class
+    accel_noise_density=120.0 * MICRO_G,
+    timestamp_jitter=50e-6,
+)
+ALIASES = {"hg4930": "tactical", "cpt7": "tactical", "bmi088": "mems", "iphone": "phone", "iphone5": "phone",
+           "nexus5": "phone_2g", "iphone4s": "phone_2g_100hz", "android": "phone_8g_200hz"}
 for _alias, _target in ALIASES.items():
     PRESETS[_alias] = PRESETS[_target]
 
@@ -306,7 +321,7 @@ def get_preset(name: str) -> ImuSpec:
         return load_toml(ImuSpec, Path(name), "imu")
     key = str(name).lower()
     if key not in PRESETS:
-        raise ConfigError(f"IMU preset {name!r} unknown; known presets: {', '.join(sorted(PRESETS))} (or a .toml file with an [imu] table)")
+        raise ConfigError(f"IMU preset {name!r} unknown; known presets: {', '.join(sorted(PRESETS))} (or a .toml file with an [imu] table; the simulators also take the phone fleet 'phones')")
     return PRESETS[key]
 
 
@@ -518,7 +533,7 @@ _TABLE_ROWS = (
     ("timestamp jitter 1-sigma (ms)", "timestamp_jitter", 1e3, "{:.3g}"),
 )
 
-TABLE_PRESETS = ("ideal", "tactical", "mems", "phone", "phone_2g")
+TABLE_PRESETS = ("ideal", "tactical", "mems", "phone", "phone_2g", "phone_2g_100hz", "phone_8g_200hz")
 
 
 def imu_table_markdown() -> str:

@@ -21,9 +21,11 @@ from ..data.sequence import ImuSequence, resample, validate
 from ..errors import ConfigError, SimulationError
 from . import placements as plc
 from .humanoid import SLOTS, SlotKinematics
+from .imu import ImuModel
 from .jet import Jet
 from .orientation_filter import initial_attitude, mahony
 from .phone_kinematics import select
+from .phones import resolve_imu
 from .walker import Command, Walker, WalkerParams
 
 PHYSICS_RATE_HZ = 400.0
@@ -273,18 +275,14 @@ def simulate_motion(params: WalkerParams, plan: Plan, duration: float, rng: np.r
 
 # ---- the sequence ----------------------------------------------------------------------------
 
-def _imu_model(imu: str, rng: np.random.Generator):
-    from .imu import ImuModel, get_preset
-
-    spec = get_preset(imu)
-    return spec, ImuModel(spec, rng)
 
 
 def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "phone", options: dict | None = None) -> ImuSequence:
     """A validated 200 Hz pedestrian sequence: phone IMU, phone and body ground truth.
 
     Deterministic in ``seed``: the person, the plan, the motion and the IMU errors come from
-    independent child generators of ``numpy.random.SeedSequence(seed)``.
+    independent child generators of ``numpy.random.SeedSequence(seed)``. ``imu`` is a preset,
+    a TOML file or a phone fleet (``phones``: the person's phone is drawn, ``sim/phones.py``).
     """
     if platform != "pedestrian":
         raise ConfigError(f"platform: the pedestrian simulator only makes 'pedestrian' sequences, got {platform!r}")
@@ -295,7 +293,8 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "pho
     params = WalkerParams.draw(person_rng, **opt.walker)
     plan = plan_scenario(opt, params, duration, plan_rng)
     motion, _ = simulate_motion(params, plan, duration, motion_rng, opt.physics_rate_hz)
-    spec, model = _imu_model(imu, imu_rng)
+    spec, phone = resolve_imu(imu, seed)
+    model = ImuModel(spec, imu_rng)
     t_phys = np.concatenate([[0.0], motion.t])
     take = lambda x: np.concatenate([x[:1], x])
     reading = model.measure(t_phys, take(motion.phone.gyro), take(motion.phone.accel))
@@ -332,8 +331,9 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "pho
                 "gt_gyro_bias": reading.truth["gyro_bias"], "gt_accel_bias": reading.truth["accel_bias"]},
         meta={
             "simulator": "pedestrian",
-            "device": f"simulated phone ({spec.name})",
+            "device": f"simulated phone ({phone.get('phone_model', spec.name)})",
             "imu": spec.name,
+            **phone,
             "native_rate_hz": spec.rate_hz,
             "physics_rate_hz": opt.physics_rate_hz,
             "scenario": opt.scenario,

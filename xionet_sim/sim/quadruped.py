@@ -493,7 +493,8 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mem
     its rate and then resampled to 200 Hz, as real data would be.
     """
     from ..config import from_dict
-    from .imu import ImuModel, get_preset
+    from .imu import ImuModel
+    from .phones import resolve_imu
 
     opts = from_dict(SimOptions, dict(options or {}), "simulate_sequence options")
     spec = get_robot(platform)
@@ -503,11 +504,12 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mem
     sim.reset()
     schedule = episode_schedule(opts.scenario, duration, rng_sched, spec, rnd, opts.lead_in_s)
     ep = sim.run(schedule, duration + TAIL_S)
-    imu_spec = get_preset(imu)
+    imu_spec, phone = resolve_imu(imu, seed)
     name = opts.name or f"{spec.name}_{int(seed):06d}"
     meta = {
         "robot": spec.name,
         "imu_preset": imu,
+        "imu": imu_spec.name,
         "imu_mount": opts.mount,
         "scenario": opts.scenario,
         "gait": rnd.gait,
@@ -516,6 +518,7 @@ def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "mem
         "ground_truth": "IMU frame (actual mounting pose); trunk pose in extras trunk_p/trunk_q",
         "device_q": "Mahony gyro+accel filter on the noisy IMU, initial attitude = true attitude, no heading aid",
         "native_rate_hz": float(imu_spec.rate_hz),
+        **phone,
     }
     source = {"simulator": SIMULATOR, "seed": int(seed), "version": VERSION, "physics_dt": PHYSICS_DT}
     seq = episode_to_sequence(ep, name, opts.mount, ImuModel(imu_spec, rng_imu), meta, source,
