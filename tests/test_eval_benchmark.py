@@ -64,7 +64,7 @@ def test_report_written_with_every_piece(tiny_run):
     md = (out / "results.md").read_text()
     assert "## Main table" in md and "X-IONet" in md and "Metric definitions" in md
     assert "### Reference: standing still" in md
-    assert "## Oracle ladder" in md and "the largest step is rung" in md and "## EKF update counts" in md
+    assert "## Oracle ladder" in md and "the largest step is rung" in md and "## EKF update counts" in md and "clipped samples |" in md
     versus = {r["method"]: r for r in saved["statistics"]["ekf_vs_network_only"]}
     assert set(versus) == {"X-IONet", "RoNIN-ResNet"} and all(r["pairs"] == 1 for r in versus.values())
     alone = next(r for r in results["rows"] if r["method"] == "RoNIN-ResNet w/o EKF")

@@ -218,3 +218,31 @@ def test_ground_truth_source_noise_is_one_draw_per_measurement_in_call_order():
         expected = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]]) + sigma * rng.standard_normal(3)
         np.testing.assert_allclose(z, expected, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(cov, np.diag(sigma**2))
+
+
+@needs_numba
+def test_clipped_blocks_inflate_the_accel_noise_alike_on_both_paths(monkeypatch):
+    """A clipping accelerometer (``accel_range``): both paths count the same clipped samples
+    and give the same filter; the clipped blocks' velocity sigma grows beyond the unclipped run's."""
+    rail = 9.0  # the synthetic walk's specific force passes 9 m/s^2 on some axis now and then
+
+    def run(cfg):
+        tr = syn.random_walk(40.0, seed=4)
+        gyro, accel, sg, sa = syn.add_imu_errors(tr, seed=5)
+        accel = np.clip(accel, -rail, rail)
+        cfg.gyro_noise_var, cfg.accel_noise_var = sg**2, sa**2
+        init = InitialState.from_ground_truth(tr.t, tr.p, tr.q, tr.v, index=3)
+        out = {}
+        for fast in (False, True):
+            monkeypatch.setattr(CloningEkf, "use_kernels", fast)
+            out[fast] = run_filter(tr.t, gyro, accel, GroundTruthSource(tr.p, 0.02, seed=5, q=tr.q), cfg, init)
+        return out[False], out[True]
+
+    ref, fast = run(EkfConfig(meas_cov_scale=1.0, accel_range=rail))
+    assert ref.stats.clipped_samples > 50 and fast.stats == ref.stats
+    np.testing.assert_allclose(fast.p, ref.p, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.b_a, ref.b_a, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(fast.sigma_p, ref.sigma_p, rtol=1e-9, atol=0)
+    plain, _ = run(EkfConfig(meas_cov_scale=1.0))
+    assert plain.stats.clipped_samples == 0
+    assert ref.sigma_p[200:].mean() > 1.05 * plain.sigma_p[200:].mean()

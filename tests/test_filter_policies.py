@@ -208,3 +208,34 @@ def test_ground_truth_with_lost_frames_gives_invalid_measurements_not_a_crash():
     q[300:340], p[300:340] = np.nan, np.nan
     res = run_filter(tr.t, tr.gyro, tr.accel, GroundTruthSource(p, 0.01, q=q), EkfConfig(), _init(tr))
     assert res.stats.rejected_invalid > 0 and res.stats.accepted > 0 and not res.stats.diverged
+
+
+def test_a_filter_that_knows_its_accelerometer_clips_follows_running_in_hand():
+    """Oracle rung a on running with the phone in hand, an otherwise error-free IMU clipping at
+    +-2 g per axis (the Nexus 5: a fifth of the samples clip): told the range, the filter lets
+    the displacements carry the velocity through the clipped blocks; not told, it gates the
+    honest updates and drifts (here 0.13 m told, 4.4 m not; at 120 s, seed 1002 with all sensor
+    errors: 45.1 m not told, 8.5 m told, 7.0 m for the same sensor without clipping)."""
+    import dataclasses
+
+    from xionet_sim.sim import imu as imu_mod
+    from xionet_sim.sim.pedestrian import simulate_sequence
+
+    spec = dataclasses.replace(imu_mod.error_free(imu_mod.PRESETS["phone_2g"]), accel_range=2 * imu_mod.G_UNIT)
+    saved = imu_mod.PRESETS["phone_2g"]
+    imu_mod.PRESETS["phone_2g"] = spec
+    try:
+        seq = simulate_sequence("pedestrian", 40.0, 7, "phone_2g",
+                                {"scenario": "straight", "placement": "running_hand", "lead_in_s": 2.0, "lead_out_s": 0.0})
+    finally:
+        imu_mod.PRESETS["phone_2g"] = saved
+    cfg = ekf_config_for(seq, {"meas_cov_scale": 1.0})
+    assert cfg.accel_range == pytest.approx(2 * imu_mod.G_UNIT)  # from the phone's preset
+    ates = {}
+    for told in (True, False):
+        traj, res = run_ekf(seq, GroundTruthSource(seq.gt_p, 0.01, q=seq.gt_q),
+                            dataclasses.replace(cfg, accel_range=cfg.accel_range if told else 0.0), target="imu")
+        ates[told] = float(np.sqrt(np.nanmean(np.sum((traj.p_est - traj.p_gt) ** 2, axis=1))))
+        if told:
+            assert res.stats.clipped_samples > 0.1 * len(seq.t) and res.stats.rejected_gating == 0
+    assert ates[True] < 0.5 and ates[True] < 0.25 * ates[False], ates

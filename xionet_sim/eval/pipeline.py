@@ -118,13 +118,14 @@ def imu_preset_of(seq: ImuSequence) -> str:
     ``meta["imu_preset"]``), else the real device's entry in ``filter.priors.DEVICE_PRESETS``
     (Tyrex's ``meta["phone"]``, a robot name), else the generic consumer MEMS."""
     from ..filter.priors import DEVICE_PRESETS
-    from ..sim.imu import PRESETS
+    from ..sim.imu import ERROR_FREE_PREFIX, PRESETS
 
     m = seq.meta
     simulated = bool(m.get("simulator")) or seq.source.get("kind") == "simulation" or "simulator" in seq.source
     for key in ("imu", "imu_preset"):
-        if simulated and str(m.get(key, "")).lower() in PRESETS:
-            return str(m[key]).lower()
+        name = str(m.get(key, "")).lower().removeprefix(ERROR_FREE_PREFIX)  # a twin: its preset's figures
+        if simulated and name in PRESETS:
+            return name
     for key in ("phone", "robot", "device"):
         name = str(m.get(key) or "").lower().replace(" ", "")
         for device, preset in DEVICE_PRESETS.items():

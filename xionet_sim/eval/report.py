@@ -662,18 +662,20 @@ def render_markdown(results: dict) -> str:
     ekf_rows = [r for r in first_seed_rows(results) if isinstance(r.get("ekf"), dict)]
     if ekf_rows:
         lines += ["## EKF update counts (summed over test sequences)", "",
-                  "| method | dataset | accepted | gated | invalid | forced | ungated | recoveries | diverged |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| method | dataset | accepted | gated | invalid | forced | ungated | recoveries | diverged | clipped samples |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         sums: dict = defaultdict(lambda: defaultdict(int))
         for r in ekf_rows:
             e, key = r["ekf"], (r["method"], r["dataset"])
-            for f in ("accepted", "rejected_gating", "rejected_invalid", "forced", "ungated", "recoveries"):
+            for f in ("accepted", "rejected_gating", "rejected_invalid", "forced", "ungated", "recoveries",
+                      "clipped_samples"):
                 sums[key][f] += int(e.get(f, 0) or 0)
             sums[key]["diverged"] += int(bool(e.get("diverged")))
         for (m, d), c in sums.items():
             lines.append(f"| {m} | {d} | {c['accepted']} | {c['rejected_gating']} | {c['rejected_invalid']} | "
-                         f"{c['forced']} | {c['ungated']} | {c['recoveries']} | {c['diverged']} |")
-        lines += [""]
+                         f"{c['forced']} | {c['ungated']} | {c['recoveries']} | {c['diverged']} | {c['clipped_samples']} |")
+        lines += ["", "Clipped samples: IMU samples with an accelerometer axis at its range (the device's "
+                  "`accel_range`); the filter propagates their blocks with `clip_accel_var` added to the accel noise.", ""]
     for group, title in (("ablation", "Ablations (X-IONet variants)"), ("joint", "Experts vs one joint model"),
                          ("cross_platform", "Pedestrian expert on quadruped data"),
                          ("sim_to_real", "Sim-to-real"), ("coverage", "TLIO-loss experts through the EKF")):

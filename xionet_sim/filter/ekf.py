@@ -106,6 +106,10 @@ REORTHONORMALISE_EVERY = 100
 """Propagation calls between projections of the attitude back onto SO(3) (rounding drift of
 the products is ~1e-16 per step, so this is hygiene, not accuracy)."""
 
+CLIP_MARGIN = 0.99
+"""A sample whose axis reaches this fraction of ``EkfConfig.accel_range`` counts as clipped
+(resampling blends the first and last sample of a clipped run with its neighbours)."""
+
 _EYE15 = np.eye(EVOLVING_DIM)
 _EYE3 = np.eye(3)
 _POWERS = np.arange(1, 5)
@@ -176,6 +180,19 @@ class EkfConfig:
             over 1 s has a standard deviation of 0.06-0.17 m per axis on simulated walks
             (placement-dependent: texting least, running in hand most). 0 for a sensor that is
             its own odometry target (robots).
+        accel_range: the accelerometer's saturation per axis (m/s^2; 0: none known). A sample
+            with an axis within :data:`CLIP_MARGIN` of it is clipped: the true specific force
+            lies beyond the rail, by several m/s^2 over runs of many samples (a phone clipping at
+            +-2 g while running). The block that holds such samples propagates with
+            ``clip_accel_var`` times their share added to ``accel_noise_var``, so that the
+            displacement updates, not the missing excess, carry the velocity through them.
+        clip_accel_var: per-sample variance (m/s^2)^2 of a clipped sample. The excess is
+            coherent over a run of n samples, not white: n e^2 with e ~ 3 m/s^2, n ~ 10 at 200 Hz
+            gives ~100. Measured with the filter on the true displacements (oracle rung a) of
+            simulated running in hand with a +-2 g phone (seeds 1002, 1003; ATE 45.1 and 11.7 m
+            without, 7.0 and 4.0 m with the clipping removed from the sensor): 11.6 / 3.8 m at 1,
+            9.1 / 3.9 m at 10, 8.5 / 4.0 m at 100, and no update gated from 10 on (1060 / 763
+            gated without).
     """
 
     clone_every: int = 10
@@ -203,6 +220,8 @@ class EkfConfig:
     max_gyro_bias: float = 0.5
     max_accel_bias: float = 3.0
     meas_cov_add: float = 0.0
+    accel_range: float = 0.0
+    clip_accel_var: float = 100.0
 
     def __post_init__(self):
         for name in ("clone_every", "update_every", "window"):
@@ -219,7 +238,7 @@ class EkfConfig:
                 raise ConfigError(f"EkfConfig: field '{name}' must be >= 0, got {getattr(self, name)}")
         if self.input_hold not in INPUT_HOLDS:
             raise ConfigError(f"EkfConfig: field 'input_hold' must be one of {', '.join(INPUT_HOLDS)}, got {self.input_hold!r}")
-        for name in ("gate_warmup_s", "recovery_s", "meas_cov_add"):
+        for name in ("gate_warmup_s", "recovery_s", "meas_cov_add", "accel_range", "clip_accel_var"):
             if not float(getattr(self, name)) >= 0.0:
                 raise ConfigError(f"EkfConfig: field '{name}' must be >= 0, got {getattr(self, name)}")
         for name in ("max_speed", "max_gyro_bias", "max_accel_bias"):
@@ -261,6 +280,8 @@ class FilterStats:
     """Why the filter was stopped as diverged (empty if it was not); its estimates from that
     instant on are NaN, never a finite absurd trajectory."""
     diverged_at_s: float | None = None
+    clipped_samples: int = 0
+    """IMU samples propagated with an accelerometer axis at its range (``EkfConfig.accel_range``)."""
 
     @property
     def rejected(self) -> int:
@@ -393,7 +414,8 @@ class CloningEkf:
         self._blocks = 0
         self._cols = EVOLVING_DIM + CLONE_DIM * np.arange(k)[:, None] + np.arange(CLONE_DIM)
         self._log_row = np.empty((1, kernels.LOG_WIDTH))  # update()'s row for the compiled kernel
-        self._model, self._model_of = None, None
+        self._model, self._model_of, self._model_add = None, None, 0.0
+        self._accel_var_add = 0.0  # this block's clipping share (note_clipping)
 
     # ---- the state, as named views of its arrays ---------------------------------------------
 
@@ -437,17 +459,30 @@ class CloningEkf:
     # ---- propagation -----------------------------------------------------------------------
 
     @staticmethod
-    def _noise_template(c: EkfConfig) -> np.ndarray:
+    def _noise_template(c: EkfConfig, accel_var: float | None = None) -> np.ndarray:
         """``T (4, 15, 15)`` with ``Q_l = sum_p dt^p T[p-1]`` for every block except the
-        attitude one (which depends on the step's rotation and is filled per step)."""
+        attitude one (which depends on the step's rotation and is filled per step);
+        ``accel_var`` replaces ``c.accel_noise_var``."""
+        na = c.accel_noise_var if accel_var is None else accel_var
         T = np.zeros((4, EVOLVING_DIM, EVOLVING_DIM))
         eye = _EYE3
         T[0][BG, BG] = c.gyro_bias_rw**2 * eye
         T[0][BA, BA] = c.accel_bias_rw**2 * eye
-        T[1][VEL, VEL] = c.accel_noise_var * eye
-        T[2][VEL, POS] = T[2][POS, VEL] = 0.5 * c.accel_noise_var * eye
-        T[3][POS, POS] = 0.25 * c.accel_noise_var * eye
+        T[1][VEL, VEL] = na * eye
+        T[2][VEL, POS] = T[2][POS, VEL] = 0.5 * na * eye
+        T[3][POS, POS] = 0.25 * na * eye
         return T
+
+    def note_clipping(self, accel: np.ndarray) -> None:
+        """Set the next block's added accel variance from its samples ``accel (m, 3)``: the
+        share with an axis at ``config.accel_range`` times ``config.clip_accel_var``."""
+        c = self.config
+        if not c.accel_range > 0.0 or accel.shape[0] == 0:
+            self._accel_var_add = 0.0
+            return
+        n = int(np.count_nonzero((np.abs(accel) >= CLIP_MARGIN * c.accel_range).any(axis=1)))
+        self._stats.clipped_samples += n
+        self._accel_var_add = c.clip_accel_var * n / accel.shape[0]
 
     def _step_terms(self, gyro, accel, dt):
         """Nominal states after each of ``m`` steps and each step's transition and noise."""
@@ -475,7 +510,9 @@ class CloningEkf:
         F[:, POS, VEL] = _EYE3 * dt3
         F[:, POS, BA] = -0.5 * R_prev * dt3**2
         powers = dt[:, None] ** _POWERS  # dt, dt^2, dt^3, dt^4
-        Q = (powers @ self._q_template).reshape(m, EVOLVING_DIM, EVOLVING_DIM)
+        template = self._q_template if self._accel_var_add == 0.0 else \
+            self._noise_template(c, c.accel_noise_var + self._accel_var_add).reshape(4, -1)
+        Q = (powers @ template).reshape(m, EVOLVING_DIM, EVOLVING_DIM)
         Q[:, THETA, THETA] = c.gyro_noise_var * (A @ A.transpose(0, 2, 1))
         return R_next, v_next, p_next, F, Q
 
@@ -538,13 +575,14 @@ class CloningEkf:
 
     def kernel_model(self) -> tuple:
         """The configuration as the kernels take it: ``(g, noise, fej, scale, max_gated)`` with
-        ``noise = (gyro_noise_var, accel_noise_var, gyro_bias_rw^2, accel_bias_rw^2)`` (formed
-        again when ``config`` is replaced)."""
+        ``noise = (gyro_noise_var, accel_noise_var + the block's clipping term, gyro_bias_rw^2,
+        accel_bias_rw^2)`` (formed again when ``config`` or the clipping term changes)."""
         c = self.config
-        if self._model_of is not c:
-            noise = np.array([c.gyro_noise_var, c.accel_noise_var, c.gyro_bias_rw**2, c.accel_bias_rw**2])
+        if self._model_of is not c or self._model_add != self._accel_var_add:
+            noise = np.array([c.gyro_noise_var, c.accel_noise_var + self._accel_var_add, c.gyro_bias_rw**2,
+                              c.accel_bias_rw**2])
             self._model = (self.g, noise, bool(c.first_estimates), float(c.meas_cov_scale), int(c.max_gated_in_a_row))
-            self._model_of = c
+            self._model_of, self._model_add = c, self._accel_var_add
         return self._model
 
     def fuse_and_run_block(self, bufs: tuple, pending: tuple, block: tuple) -> None:

@@ -14,6 +14,8 @@ object with the same attribute names; this module does not import the simulator)
   update's linearisation in yaw fails (below);
 * bias random walks: the datasheet's rate random walk plus the Gauss-Markov instability's
   equivalent walk ``B sqrt(2 / tau)``, floored at TLIO's values;
+* the accelerometer's range, so that the filter knows a clipped sample when it sees one
+  (``EkfConfig.accel_range``: a phone clipping at +-2 g while running);
 * white noise: the datasheet density at the filter's rate (``N^2 * rate``), floored at TLIO's
   per-sample variances. The floor is deliberate: the state has no scale-factor,
   misalignment, clipping or lever-arm terms, and a filter told its IMU is cleaner than that
@@ -82,6 +84,7 @@ def config_for_imu(spec, base: EkfConfig | None = None, rate_hz: float = 200.0) 
         accel_bias_rw=max(ba_rw, TLIO.accel_bias_rw),
         gyro_noise_var=max(spec.gyro_noise_density ** 2 * rate_hz, TLIO.gyro_noise_var),
         accel_noise_var=max(spec.accel_noise_density ** 2 * rate_hz, TLIO.accel_noise_var),
+        accel_range=float(spec.accel_range) if math.isfinite(spec.accel_range) else 0.0,
     )
 
 

@@ -496,6 +496,7 @@ class _NumpyLoop:
         or None when the block has none (then it is finished). Lets :func:`run_filters` ask
         the measurements of several filters at once."""
         ekf, buf, k0, a = self.ekf, self.buf, self.k0, self.a
+        ekf.note_clipping(buf.accel[k0 + a:k0 + b])
         Rs, vs, ps = ekf.propagate(buf.gyro[k0 + a:k0 + b], buf.accel[k0 + a:k0 + b], buf.dt[k0 + a:k0 + b])
         buf.R_all[a + 1:b + 1], buf.v_all[a + 1:b + 1], buf.p_all[a + 1:b + 1] = Rs, vs, ps
         buf.bg_all[a + 1:b + 1], buf.ba_all[a + 1:b + 1] = ekf.b_g, ekf.b_a
@@ -600,6 +601,7 @@ class _KernelLoop(_NumpyLoop):
         else:
             x, R_yaw = self.no_x, self.no_R_yaw
         accepted_before = counters[N_ACCEPTED]
+        ekf.note_clipping(self.buf.accel[k0 + a:k0 + b])
         ekf.fuse_and_run_block(self._bufs(), pending,
                                (k0 + a, a, b - a, slot, b, self.blk, i, x, R_yaw))
         if pending[0] >= 0:
