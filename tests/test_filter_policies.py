@@ -119,7 +119,13 @@ def test_real_and_simulated_sequences_find_their_imu(synthetic_sequence):
     assert imu_preset_of(sim) == "phone"
     assert imu_preset_of(seq.replace(meta={"phone": "Nexus5"})) == "phone_2g"
     assert imu_preset_of(seq.replace(meta={"phone": "iPhone5"})) == "phone"
+    assert imu_preset_of(seq.replace(meta={"phone": "iPhone4S"})) == "phone_2g_100hz"
     assert imu_preset_of(seq.replace(meta={})) == "mems"
+    # an error-free twin takes its preset's priors; the range is among them
+    twin = seq.replace(meta={**seq.meta, "simulator": "pedestrian", "imu": "error_free:phone_2g"})
+    assert imu_preset_of(twin) == "phone_2g"
+    assert ekf_config_for(twin).accel_range == pytest.approx(PRESETS["phone_2g"].accel_range)
+    assert config_for_imu(PRESETS["ideal"]).accel_range == 0.0  # no range known: nothing counts as clipped
     cfg = ekf_config_for(sim, {"meas_cov_scale": 3.0})
     assert cfg.meas_cov_scale == 3.0 and cfg.init_sigma_gyro_bias == config_for_imu(PRESETS["phone"]).init_sigma_gyro_bias
 
