@@ -16,7 +16,7 @@ simulated person, with the row's weight, then a unit of it:
   unit-to-unit spread that the filter is not told about, as with a real phone.
 
 The draw uses its own generator (:data:`PHONE_STREAM` and the sequence seed), so the motion
-and the error realisation of a sequence do not depend on which phone it got, and the
+and the random draws behind the sensor errors do not depend on which phone it got, and the
 error-free twin of a sequence (``error_free:phones``) gets the same phone model.
 ``docs/imu_presets.md`` shows :data:`FLEETS` (``python docs/make_imu_presets.py`` writes it).
 """
