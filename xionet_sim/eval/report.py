@@ -674,8 +674,9 @@ def render_markdown(results: dict) -> str:
         for (m, d), c in sums.items():
             lines.append(f"| {m} | {d} | {c['accepted']} | {c['rejected_gating']} | {c['rejected_invalid']} | "
                          f"{c['forced']} | {c['ungated']} | {c['recoveries']} | {c['diverged']} | {c['clipped_samples']} |")
-        lines += ["", "Clipped samples: IMU samples with an accelerometer axis at its range (the device's "
-                  "`accel_range`); the filter propagates their blocks with `clip_accel_var` added to the accel noise.", ""]
+        lines += ["", ("Clipped samples: IMU samples with an accelerometer axis at its range (the device's "
+                       "`accel_range`); the filter propagates their blocks with `clip_accel_var` added to the accel "
+                       "noise."), ""]
     for group, title in (("ablation", "Ablations (X-IONet variants)"), ("joint", "Experts vs one joint model"),
                          ("cross_platform", "Pedestrian expert on quadruped data"),
                          ("sim_to_real", "Sim-to-real"), ("coverage", "TLIO-loss experts through the EKF")):
