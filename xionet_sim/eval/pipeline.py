@@ -121,7 +121,7 @@ def imu_preset_of(seq: ImuSequence) -> str:
     from ..sim.imu import ERROR_FREE_PREFIX, PRESETS
 
     m = seq.meta
-    simulated = bool(m.get("simulator")) or seq.source.get("kind") == "simulation" or "simulator" in seq.source
+    simulated = bool(m.get("simulator")) or "simulator" in seq.source  # the simulators' own marks
     for key in ("imu", "imu_preset"):
         name = str(m.get(key, "")).lower().removeprefix(ERROR_FREE_PREFIX)  # a twin: its preset's figures
         if simulated and name in PRESETS:

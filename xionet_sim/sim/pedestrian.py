@@ -275,8 +275,6 @@ def simulate_motion(params: WalkerParams, plan: Plan, duration: float, rng: np.r
 
 # ---- the sequence ----------------------------------------------------------------------------
 
-
-
 def simulate_sequence(platform: str, duration: float, seed: int, imu: str = "phone", options: dict | None = None) -> ImuSequence:
     """A validated 200 Hz pedestrian sequence: phone IMU, phone and body ground truth.
 
