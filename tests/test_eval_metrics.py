@@ -145,3 +145,22 @@ def test_position_error_over_time_and_bad_input():
         metrics.ate(est, gt, align="sim3")
     with pytest.raises(BenchmarkError, match="NaN"):
         metrics.ate(np.full((3, 3), np.nan), gt)
+
+
+def test_window_error_parts_split_speed_heading_and_height():
+    true = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.1], [0.1, 0.0, 0.0]])
+    # too short by 0.2 m; the right distance turned 90 deg to the left; a window that hardly moves
+    pred = np.array([[0.8, 0.0, 0.0], [-2.0, 0.0, 0.3], [0.0, 0.1, 0.0]])
+    parts = metrics.window_error_parts(pred, true)
+    np.testing.assert_allclose(parts["along"], [-0.2, -2.0, -0.1], atol=1e-12)
+    np.testing.assert_allclose(parts["cross"], [0.0, 2.0, 0.1], atol=1e-12)
+    np.testing.assert_allclose(parts["vertical"], [0.0, 0.2, 0.0], atol=1e-12)
+    np.testing.assert_allclose(parts["angle_deg"][:2], [0.0, 90.0], atol=1e-9)
+    assert np.isnan(parts["angle_deg"][2]) and parts["moving"].tolist() == [True, True, False]
+    # along^2 + cross^2 is the horizontal error, whatever the direction of motion
+    rng = np.random.default_rng(0)
+    p, t = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    parts = metrics.window_error_parts(p, t)
+    np.testing.assert_allclose(parts["along"] ** 2 + parts["cross"] ** 2, np.sum((p - t)[:, :2] ** 2, axis=1))
+    with pytest.raises(BenchmarkError, match="window_error_parts"):
+        metrics.window_error_parts(p[:, :2], t[:, :2])

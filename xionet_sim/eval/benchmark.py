@@ -1093,7 +1093,7 @@ def window_coverage(h: Harness, expert_sets: dict[str, dict[str, TrainedModel]],
                 if not store.names(split="test"):
                     continue  # a training-only set
                 ds = WindowDataset(ref.path, split="test", spec=WindowSpec(stride=100))
-                mode_of = _window_modes(store, ds)
+                mode_of = window_modes(store, ds)
                 for batch in torch.utils.data.DataLoader(ds, batch_size=256):
                     out = tm.model(batch["x"])
                     if "cov" not in out:
@@ -1130,7 +1130,7 @@ def errors_by_mode(norm: np.ndarray, modes: list[str | None]) -> dict:
     return out
 
 
-def _window_modes(store: DatasetStore, ds) -> Callable[[int, int], str | None]:
+def window_modes(store: DatasetStore, ds) -> Callable[[int, int], str | None]:
     """``(sequence index, start) -> carrying mode`` of a test window: the simulated placement at
     the window's middle sample (``extras['placement']``), or None (robots, real data)."""
     from ..sim.placements import PLACEMENT_NAMES

@@ -200,3 +200,27 @@ def coverage(err, cov, n_sigma: float = 3.0, per_axis: bool = True):
         sig = np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
         return np.mean(np.abs(err) <= n_sigma * sig, axis=0)
     return float(np.mean(nees(err, cov) <= n_sigma**2))
+
+
+def window_error_parts(pred, true, min_move_m: float = 0.3) -> dict[str, np.ndarray]:
+    """A displacement error split where a network can go wrong: along the true horizontal
+    motion (too short or too long: speed), across it (heading) and vertical, per window.
+
+    ``pred``, ``true``: ``(M, 3)`` displacements in one frame whose z is vertical (the network
+    frame). Returns ``along``, ``cross`` and ``vertical`` (signed, m: along < 0 is too short,
+    cross > 0 to the left), ``angle_deg`` (signed horizontal direction error, NaN where the true
+    window moves less than ``min_move_m``, where the direction is noise) and ``moving`` (bool).
+    """
+    pred, true = np.asarray(pred, dtype=float), np.asarray(true, dtype=float)
+    if pred.ndim != 2 or pred.shape != true.shape or pred.shape[1] != 3:
+        raise BenchmarkError(f"window_error_parts: expected pred and true (M, 3), got {pred.shape} and {true.shape}")
+    err = pred - true
+    length = np.linalg.norm(true[:, :2], axis=1)
+    moving = length >= min_move_m
+    u = np.zeros((len(true), 2))
+    u[length > 0] = true[length > 0, :2] / length[length > 0, None]
+    along = np.einsum("mi,mi->m", err[:, :2], u)
+    cross = u[:, 0] * err[:, 1] - u[:, 1] * err[:, 0]
+    angle = np.degrees(np.arctan2(pred[:, 1], pred[:, 0]) - np.arctan2(true[:, 1], true[:, 0]))
+    angle = np.where(moving, (angle + 180.0) % 360.0 - 180.0, np.nan)
+    return {"along": along, "cross": cross, "vertical": err[:, 2], "angle_deg": angle, "moving": moving}
