@@ -162,6 +162,28 @@ def test_random_yaw_rotates_input_and_target_together(store):
     assert np.std(yaws) > 1.0  # spread over the circle, not a constant
 
 
+def test_random_yaw_only_on_the_platforms_it_names(store):
+    """``random_yaw_platforms=("pedestrian",)``: pedestrian windows turn exactly as with the yaw
+    on everywhere (same draws), quadruped windows keep their frame and their other augmentations."""
+    aug = {"gyro_bias_sigma": 0.01, "gravity_tilt_deg": 2.0}
+    everywhere = WindowDataset(store, "train", SPEC, augment=Augment(random_yaw=True, **aug), seed=7)
+    nowhere = WindowDataset(store, "train", SPEC, augment=Augment(**aug), seed=7)
+    ped_only = WindowDataset(store, "train", SPEC, seed=7,
+                             augment=Augment(random_yaw=True, random_yaw_platforms=("pedestrian",), **aug))
+    platforms = ped_only.item_platforms
+    seen = set()
+    for k in range(0, len(ped_only), 3):
+        name = ped_only.platforms[int(platforms[k])]
+        want = everywhere[k] if name == "pedestrian" else nowhere[k]
+        got = ped_only[k]
+        np.testing.assert_array_equal(got["x"].numpy(), want["x"].numpy())
+        np.testing.assert_array_equal(got["y"].numpy(), want["y"].numpy())
+        seen.add(name)
+    assert seen == {"pedestrian", "quadruped"}
+    assert Augment(random_yaw=True).yaw_for("quadruped")
+    assert not Augment(random_yaw=False, random_yaw_platforms=("quadruped",)).yaw_for("quadruped")
+
+
 def test_gravity_tilt_moves_gravity_but_not_the_target(store):
     max_deg = 5.0
     plain, tilted = _plain_and(store, Augment(gravity_tilt_deg=max_deg))

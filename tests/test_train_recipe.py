@@ -153,8 +153,16 @@ def test_suite_training_exposes_augmentation_and_schedule(tmp_path):
     assert cfg.augment.gravity_tilt_deg == quick.gravity_tilt_deg and cfg.scheduler == quick.scheduler
     assert TrainConfig(**quick.train_kwargs("classifier")).augment == Augment()
     assert cfg.tlio_detach_fraction == quick.tlio_detach_fraction == 0.75  # short budgets fit the mean longer
+    # the random yaw on every platform's windows (robots trained without it lose in ATE: the
+    # docstring of data.dataset.Augment), and a suite can name the platforms that get it
+    assert cfg.augment.yaw_for("pedestrian") and cfg.augment.yaw_for("quadruped")
+    only = tmp_path / "only.toml"
+    only.write_text('name = "x"\n[[sim]]\nname = "a"\nplatform = "go2"\n[expert]\nmodel = "xionet"\n'
+                    '[training]\nrandom_yaw_platforms = ["pedestrian"]\n')
+    aug = TrainConfig(**load_suite(str(only)).training.train_kwargs()).augment
+    assert aug.yaw_for("pedestrian") and not aug.yaw_for("quadruped")
     for line, field in (("gravity_tilt_deg = -1.0", "gravity_tilt_deg"), ("tlio_detach_fraction = 1.5", "tlio_detach_fraction"),
-                        ('scheduler = "linear"', "scheduler")):
+                        ('scheduler = "linear"', "scheduler"), ('random_yaw_platforms = ["pedestrians"]', "random_yaw_platforms")):
         _suite_refuses(tmp_path, "[training]\n" + line, field)
 
 

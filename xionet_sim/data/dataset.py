@@ -65,12 +65,27 @@ class Augment:
             applied to the whole input (gyro and accel, target unchanged), simulating an
             attitude estimate whose gravity direction is off. The angle is uniform in
             [0, gravity_tilt_deg], as TLIO's gravity perturbation.
+        random_yaw_platforms: the platforms whose windows get the random yaw (empty: every
+            platform, the suites' setting). A robot's IMU is bolted to its trunk, so the network
+            frame already holds the direction of motion and the yaw hides it; a phone's heading
+            changes with the grip, and the yaw teaches a pedestrian network to read the
+            direction from the motion. On the quick suite (500 steps, 3 training seeds) the Go2
+            expert's test-window error fell without it (0.120 -> 0.104 m) but its sim-go2 ATE
+            rose (1.78 +- 0.22 -> 2.27 +- 0.25 m), while RoNIN-ResNet's and TLIO's fell (5.81 ->
+            3.30, 7.50 -> 4.09 m) and TLIO's sim-pedestrian rose (24.3 -> 36.5 m): a window
+            error that drops is not an ATE that drops (a direction bias that the yaw averages
+            out integrates into the path). Pedestrians without it: 0.54 -> 0.72 m per window.
     """
 
     random_yaw: bool = False
     gyro_bias_sigma: float = 0.0
     accel_bias_sigma: float = 0.0
     gravity_tilt_deg: float = 0.0
+    random_yaw_platforms: tuple[str, ...] = ()
+
+    def yaw_for(self, platform: str) -> bool:
+        """Whether windows of ``platform`` get the random yaw."""
+        return self.random_yaw and (not self.random_yaw_platforms or platform in self.random_yaw_platforms)
 
     @property
     def active(self) -> bool:
@@ -100,13 +115,15 @@ class _Draw:
         )
 
 
-def augmentation_rotation(aug: Augment, draw: _Draw) -> np.ndarray:
-    """The rotation applied to a network-frame window: yaw (if on) after the gravity tilt."""
+def augmentation_rotation(aug: Augment, draw: _Draw, yaw: bool | None = None) -> np.ndarray:
+    """The rotation applied to a network-frame window: yaw (if on; ``yaw`` overrides
+    ``aug.random_yaw``, for a window whose platform is not in ``random_yaw_platforms``) after
+    the gravity tilt."""
     R = np.eye(3)
     if aug.gravity_tilt_deg > 0:
         axis = np.array([np.cos(draw.tilt_axis_angle), np.sin(draw.tilt_axis_angle), 0.0])
         R = frames.so3_exp(np.deg2rad(aug.gravity_tilt_deg) * draw.tilt_fraction * axis)
-    if aug.random_yaw:
+    if aug.random_yaw if yaw is None else yaw:
         R = frames.yaw_rotation(draw.yaw) @ R
     return R
 
@@ -337,9 +354,10 @@ class WindowDataset(Dataset):
         x, R_yaw = network_frame(gyro, accel, R_ws)
         y = displacement_in_frame(p0, p1, R_yaw)
         if draw is not None:
-            R_aug = augmentation_rotation(self.augment, draw)
+            yaw = self.augment.yaw_for(self._sequences[s].platform)
+            R_aug = augmentation_rotation(self.augment, draw, yaw)
             x = _rotate_channels(x.astype(float), R_aug).astype(np.float32)
-            if self.augment.random_yaw:  # the tilt is an input error: the target stays
+            if yaw:  # the tilt is an input error: the target stays
                 y = frames.yaw_rotation(draw.yaw) @ y
         return {
             "x": torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)),

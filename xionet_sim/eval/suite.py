@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import load_toml
+from ..data.sequence import PLATFORMS
 from ..errors import BenchmarkError, XIONetSimError
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -93,6 +94,10 @@ class Training:
         patience: early-stopping patience in epochs (0: off; the best validation checkpoint is kept either way).
         num_workers: DataLoader workers.
         random_yaw: random-yaw augmentation.
+        random_yaw_platforms: the platforms it applies to (empty: all, every shipped suite;
+            ``data.dataset.Augment.random_yaw_platforms`` has what leaving robots out did). The
+            same for every model: a baseline trained on both platforms gets it on the same
+            windows as the experts.
         gyro_bias_sigma, accel_bias_sigma, gravity_tilt_deg: the bias and tilt augmentations
             of ``data.dataset.Augment`` (rad/s, m/s^2, deg; 0: off), sized to what the EKF's
             attitude and bias estimates leave (the network sees windows rotated by the filter's
@@ -114,6 +119,7 @@ class Training:
     patience: int = 10
     num_workers: int = 0
     random_yaw: bool = True
+    random_yaw_platforms: tuple[str, ...] = ()
     gyro_bias_sigma: float = 0.0
     accel_bias_sigma: float = 0.0
     gravity_tilt_deg: float = 0.0
@@ -128,7 +134,8 @@ class Training:
         cache keys)."""
         from ..data.dataset import Augment
 
-        aug = Augment(random_yaw=self.random_yaw, gyro_bias_sigma=self.gyro_bias_sigma,
+        aug = Augment(random_yaw=self.random_yaw, random_yaw_platforms=tuple(self.random_yaw_platforms),
+                      gyro_bias_sigma=self.gyro_bias_sigma,
                       accel_bias_sigma=self.accel_bias_sigma, gravity_tilt_deg=self.gravity_tilt_deg)
         return {"epochs": self.epochs, "max_windows_per_epoch": self.max_windows_per_epoch,
                 "max_val_windows": self.max_val_windows, "batch_size": self.batch_size, "lr": self.lr,
@@ -398,6 +405,10 @@ def _check_training(where: str, t: Training) -> None:
     bad = [n for n in ("gyro_bias_sigma", "accel_bias_sigma", "gravity_tilt_deg") if not getattr(t, n) >= 0]
     if bad:
         raise BenchmarkError(f"{where}: [training] field '{bad[0]}' is {getattr(t, bad[0])!r}, expected >= 0")
+    unknown = [p for p in t.random_yaw_platforms if p not in PLATFORMS]
+    if unknown:
+        raise BenchmarkError(f"{where}: [training] field 'random_yaw_platforms' names {unknown[0]!r}, "
+                             f"expected platform labels from {list(PLATFORMS)}")
     try:
         TrainConfig(**t.train_kwargs())
     except XIONetSimError as exc:
