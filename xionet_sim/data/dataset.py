@@ -115,15 +115,14 @@ class _Draw:
         )
 
 
-def augmentation_rotation(aug: Augment, draw: _Draw, yaw: bool | None = None) -> np.ndarray:
-    """The rotation applied to a network-frame window: yaw (if on; ``yaw`` overrides
-    ``aug.random_yaw``, for a window whose platform is not in ``random_yaw_platforms``) after
-    the gravity tilt."""
+def augmentation_rotation(aug: Augment, draw: _Draw, yaw: bool) -> np.ndarray:
+    """The rotation applied to a network-frame window: the random yaw (``yaw``: whether this
+    window gets it, :meth:`Augment.yaw_for` its platform) after the gravity tilt."""
     R = np.eye(3)
     if aug.gravity_tilt_deg > 0:
         axis = np.array([np.cos(draw.tilt_axis_angle), np.sin(draw.tilt_axis_angle), 0.0])
         R = frames.so3_exp(np.deg2rad(aug.gravity_tilt_deg) * draw.tilt_fraction * axis)
-    if aug.random_yaw if yaw is None else yaw:
+    if yaw:
         R = frames.yaw_rotation(draw.yaw) @ R
     return R
 
