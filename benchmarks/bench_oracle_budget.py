@@ -12,7 +12,9 @@ preset, plus divergences. ``error_free`` is rung a0 (the filter's own share).
 Why it matters: a displacement expressed in the gravity-aligned frame of the filter's own yaw is
 heading-invariant, so yaw (and the gyro's z bias and scale, which drive it on a level platform)
 is unobservable (TLIO's four unobservable directions); whatever the gyro adds to yaw goes straight
-into position as the walk goes on.
+into position as the walk goes on. The accelerometer's scale factor and misalignment, which the
+filter has no states for, read as a bias that changes whenever the phone turns against gravity;
+the filter takes part of it for tilt and gyro bias, and that reaches yaw too.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_oracle_budget.py [--seeds 4] [--duration 120]
         [--platforms go2,pedestrian] [--imu pedestrian=phone_2g]
@@ -45,6 +47,8 @@ VARIANTS = {
     "no_gyro_turn_on_bias": {"gyro_turn_on_bias": 0.0},
     "no_gyro_scale_misalignment": {"gyro_scale_factor": 0.0, "gyro_misalignment": 0.0},
     "no_gyro_turn_on_scale": {"gyro_turn_on_bias": 0.0, "gyro_scale_factor": 0.0, "gyro_misalignment": 0.0},
+    "no_accel_scale_misalignment": {"accel_scale_factor": 0.0, "accel_misalignment": 0.0},
+    "no_gyro_turn_on_accel_scale": {"gyro_turn_on_bias": 0.0, "accel_scale_factor": 0.0, "accel_misalignment": 0.0},
     "no_clipping": {"gyro_range": math.inf, "accel_range": math.inf},
     "error_free": None,
 }
