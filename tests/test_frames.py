@@ -186,3 +186,14 @@ def test_body_rates_read_a_constant_rotation_in_the_body_frame():
     t_bad[5] = t_bad[4]  # a repeated timestamp: NaN, not inf
     r = frames.body_rates(q, t_bad)
     assert np.isnan(r[4]).all() and np.isfinite(np.delete(r, 4, axis=0)).all()
+
+
+def test_rotmat_to_quat_gives_nan_for_a_void_matrix_and_keeps_the_rest():
+    """A diverged filter's void estimates (NaN) must not stop a trajectory from being written:
+    their quaternions are NaN, the others exact."""
+    R = np.stack([frames.quat_to_rotmat(frames.normalize(np.array([0.9, 0.1, -0.3, 0.2]))), np.full((3, 3), np.nan),
+                  np.eye(3)])
+    q = frames.rotmat_to_quat(R)
+    assert q.shape == (3, 4) and np.isnan(q[1]).all()
+    np.testing.assert_allclose(frames.quat_to_rotmat(q[[0, 2]]), R[[0, 2]], atol=1e-12)
+    assert np.isnan(frames.rotmat_to_quat(np.full((3, 3), np.nan))).all()

@@ -330,6 +330,31 @@ def test_cli_run_all_scores_a_store_in_lockstep_and_reports_what_it_skips(runs, 
                  "--out", str(tmp_path / "x")]) == 2
 
 
+def test_cli_run_all_writes_a_diverged_sequence_up_to_its_divergence(runs, seq, tmp_path, monkeypatch, capsys):
+    """A filter that diverges on one sequence of ``run --all`` (here: a speed bound no walk
+    keeps) is reported with the time it failed, its TUM file holds the poses before it, and the
+    other sequences are written as usual: a void estimate must not abort the run."""
+    import dataclasses
+
+    from evo.tools.file_interface import read_tum_trajectory_file
+
+    from xionet_sim.commands import online as online_cmd
+    from xionet_sim.data.store import DatasetStore
+
+    store = DatasetStore(tmp_path / "store", create=True)
+    store.add(seq.replace(name="fine"), "test")
+    store.add(seq.replace(name="diverges"), "test")
+    config = online_cmd._config
+    monkeypatch.setattr(online_cmd, "_config", lambda s, hz: dataclasses.replace(
+        config(s, hz), max_speed=1e-3) if s.name == "diverges" else config(s, hz))
+    out = tmp_path / "tum"
+    assert main(["run", "--model", str(runs["bench"]), "--input", str(store.root), "--all", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "diverges:" in printed and "diverged at" in printed and "2 sequence(s)" in printed
+    fine, bad = (read_tum_trajectory_file(str(out / f"{n}.txt")) for n in ("fine", "diverges"))
+    assert len(fine.timestamps) > len(bad.timestamps) and np.isfinite(bad.positions_xyz).all()
+
+
 def test_run_filters_without_a_batch_answer_is_run_filter_to_the_bit(seq):
     """With no ``measure_many`` each stream's own source answers, frame-using sources included
     (``uses_frame``: they get ``R_yaw``): every result is its run_filter's, bit for bit."""

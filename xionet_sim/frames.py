@@ -47,7 +47,16 @@ def quat_to_rotmat(q_wxyz: np.ndarray) -> np.ndarray:
 
 
 def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
-    return from_scipy(Rotation.from_matrix(R))
+    """Scalar-first quaternions of ``R (..., 3, 3)``; a matrix with a non-finite entry (a
+    filter's estimates after it diverged are void) gives a NaN quaternion instead of an error."""
+    R = np.asarray(R, dtype=float)
+    ok = np.isfinite(R).all(axis=(-2, -1))
+    if ok.all():
+        return from_scipy(Rotation.from_matrix(R))
+    q = np.full(R.shape[:-2] + (4,), np.nan)
+    if ok.any():
+        q[ok] = from_scipy(Rotation.from_matrix(R[ok]))
+    return q
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
