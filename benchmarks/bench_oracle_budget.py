@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from xionet_sim.config import parse_key_values
+from xionet_sim.errors import SimulationError
 from xionet_sim.eval.pipeline import ekf_config_for, run_oracle
 from xionet_sim.sim import imu as imu_mod
 from xionet_sim.sim.generate import SIMULATORS, load_simulator
@@ -58,11 +59,14 @@ VARIANTS = {
 def rung_a(platform: str, seed: int, duration: float, spec: imu_mod.ImuSpec, base: str,
            ekf: dict | None = None) -> tuple[float, bool]:
     """ATE of the EKF fed the IMU's true displacements (1 cm) on one simulated sequence whose
-    IMU is ``spec``, a variant of preset ``base``."""
+    IMU is ``spec``, a variant of preset ``base``; NaN where the simulation fails (reported)."""
     saved = imu_mod.PRESETS[base]
     imu_mod.PRESETS[base] = spec  # the simulators look presets up by name; the filter's priors stay the preset's
     try:
         seq = load_simulator(SIMULATORS[platform])(platform, duration, seed, base)
+    except SimulationError as exc:  # a robot that falls on this seed: no sequence, for every variant alike
+        print(f"  {platform} seed {seed}: {exc}", flush=True)
+        return math.nan, False
     finally:
         imu_mod.PRESETS[base] = saved
     preset_meta = {**seq.meta, "imu": base} if "imu" in seq.meta else seq.meta  # priors of the preset, not the variant

@@ -41,7 +41,9 @@ full pipeline (network in the EKF, windows rotated by the filter's attitude)."""
 
 LADDER_CAUSE = {
     RUNG_A0: "the filter itself",
-    RUNG_A1: "the IMU's errors other than the gyro bias (white noise, scale factors, misalignment, accelerometer bias)",
+    RUNG_A1: ("the IMU's errors other than the gyro bias: scale factors and misalignment, which the filter has no "
+              "states for (on a phone mostly the accelerometer's, on a level robot the gyro's about the vertical; "
+              "benchmarks/bench_oracle_budget.py), white noise, accelerometer bias"),
     RUNG_A: ("the gyro bias: its component about the vertical is unobservable from displacements (a displacement "
              "in the gravity-aligned frame is heading-invariant), so the heading drifts with it unless the "
              "device's tilting brings every sensor axis near the horizontal"),

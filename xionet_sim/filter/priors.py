@@ -50,7 +50,17 @@ pedestrian 1.80 m (max 4.21). Capped at 2e-3: go2 0.51 m (max 1.80); at 1e-3: 0.
 9.1 m (pedestrian); at 5e-4: 0.05 / 0.13 m error-free, 0.83 / 6.0 m full. 1e-3 keeps the prior
 within 5-9x of the parts' real turn-on sigma (a smaller one makes the reported yaw sigma even
 more optimistic). The horizontal components, observable through tilt, still converge from it
-in seconds."""
+in seconds.
+
+The networks' displacements are noisier than the oracle's 1 cm, so the linearisation allows a
+wider prior there; checked with the quick suite's models at 1000 steps (3 training seeds, its 8
+pedestrian test walks and 8 Tyrex recordings, the cap set through ``[ekf]``): at 3e-3 X-IONet's
+pedestrian ATE went 9.98 -> 9.64 m (better on 16 of 24 sequence-seeds, p = 0.08), TLIO's 14.24
+-> 13.65 m (p = 0.01), RoNIN-ResNet's 11.69 -> 12.09 m, Tyrex within 0.3 m, Go2 unchanged (its
+still start sets the bias), but the oracle failed on 6 of 8 Tyrex recordings (1 at 1e-3); on 16
+held-out walks (seeds 101 and 202, seed-0 models) X-IONet went 8.24 -> 7.47 m, better on 10, most
+of it one walk. At 8.7e-3 (the preset's own) RoNIN-ResNet's filter became worse than its network
+alone and rung a failed on 3 of 8 walks. Too little for a second, network-only cap."""
 
 DEVICE_PRESETS = {
     "nexus5": "phone_2g",  # Tyrex Nexus 5: ~200 Hz, clips at +-2 g
